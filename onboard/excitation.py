@@ -1,0 +1,76 @@
+"""The calibration manoeuvre: excite each body axis in turn (thesis fig. 5.3).
+
+The adaptation law learns an axis only while the reference carries information on it (the
+persistent-excitation condition of sec. 5.2); the thesis calibrates "every axis for a short period
+of time".  We excite one axis at a time with a sine doublet of the body rate,
+
+    w(t) = s_k A sin(2 pi t / P)   for period k = 0, 1, ... of the axis's window,  s_k = +1, -1, +1, ...
+
+chosen over the square pulses of the figure because a smooth rate keeps the reference acceleration
+(the regressor F of eq. 5.19) bounded, |w_dot| <= 2 pi A / P: the discrete adaptation law is
+stable only while Gamma |F|^2 / K dt < 2 (ARCHITECTURE.md sec. 6).  Each period integrates to a
+zero angle change, and alternating signs make the mean tilt of consecutive periods cancel, so in
+flight the vehicle comes back level with no net velocity.  ``angle`` gives that integral, the
+attitude setpoint that goes with the rate, for flying the manoeuvre through attitude hold.
+
+Pure: a function of the manoeuvre time only.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class CalibrationManoeuvre:
+    """One axis after the other: ``lead`` s of rest, then per axis ``cycles`` periods and ``gap`` s rest."""
+
+    amplitude: tuple = (1.0, 1.0, 1.0)   # rad/s per axis
+    period: tuple = (2.0, 2.0, 2.0)      # s per axis
+    cycles: int = 2
+    gap: float = 1.0                     # s of rest after each axis
+    lead: float = 1.0                    # s of rest before the first axis
+    axes: tuple = (0, 1, 2)
+
+    @property
+    def duration(self) -> float:
+        return self.lead + sum(self.cycles * self.period[a] + self.gap for a in self.axes)
+
+    def windows(self):
+        """(axis, start, end) of each excitation window, in manoeuvre time."""
+        t = self.lead
+        out = []
+        for a in self.axes:
+            length = self.cycles * self.period[a]
+            out.append((a, t, t + length))
+            t += length + self.gap
+        return out
+
+    def setpoint(self, t: float):
+        """(axis, rate, angle) at manoeuvre time t: the excited axis (-1 at rest), its rate (rad/s)
+        and the matching angle offset (rad, zero at the start and end of every period)."""
+        for axis, start, end in self.windows():
+            if start <= t < end:
+                period = self.period[axis]
+                amp = self.amplitude[axis]
+                k, phase_t = divmod(t - start, period)
+                sign = 1.0 if int(k) % 2 == 0 else -1.0
+                w = 2.0 * math.pi / period
+                rate = sign * amp * math.sin(w * phase_t)
+                angle = sign * amp / w * (1.0 - math.cos(w * phase_t))
+                return axis, rate, angle
+        return -1, 0.0, 0.0
+
+    def progress(self, t: float) -> float:
+        """Fraction done, 0..1 (COMMAND_ACK progress is this times 100)."""
+        if t <= 0.0:
+            return 0.0
+        return min(1.0, t / self.duration)
+
+
+# The thesis's test-stand cases I-III: 1 rad/s on each axis, as in fig. 5.3.
+TEST_STAND = CalibrationManoeuvre(amplitude=(1.0, 1.0, 1.0), period=(2.0, 2.0, 2.0), cycles=2, gap=2.0, lead=1.0)
+# In flight: smaller tilts (peak angle A P / pi = 15 deg on roll and pitch), gentler yaw so the
+# rotors keep headroom (yaw authority is km times the thrust difference, sec. 3.2).
+IN_FLIGHT = CalibrationManoeuvre(amplitude=(0.8, 0.8, 0.6), period=(1.0, 1.0, 2.0), cycles=4, gap=1.0, lead=1.0)

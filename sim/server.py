@@ -1,0 +1,343 @@
+"""The simulator side of PX4's simulator MAVLink protocol (what Gazebo/jMAVSim do for PX4 SITL).
+
+The simulator listens (TCP 127.0.0.1:4560 by default, or UDP), waits for the autopilot's HEARTBEAT,
+then every physics step it sends HIL_SENSOR (plus HIL_STATE_QUATERNION, ESC_STATUS and
+BATTERY_STATUS at their own rates) and, in lockstep, steps the physics only after the autopilot's
+HIL_ACTUATOR_CONTROLS for that sample arrived.  In real-time mode it paces itself to the wall
+clock and uses the latest controls it has.  ``time_usec`` is the simulation clock.
+
+HIL_SENSOR and HIL_ACTUATOR_CONTROLS go through the fixed-struct fast path of
+``protocol.hil_codec``; the low-rate messages through pymavlink's generated dialect.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import select
+import socket
+import sys
+import time
+
+from protocol import hil_codec
+from protocol.dialect import mavlink
+
+SIM_SYSID = 1
+SIM_COMPID = 51            # MAV_COMP_ID_... a simulator/peripheral; PX4's simulators use 51 too
+MSG_HEARTBEAT = 0
+MSG_HIL_ACTUATOR_CONTROLS = 93
+HIL_SENSOR_ALL_FIELDS = 0x1FFF  # acc, gyro, mag, abs/diff pressure, pressure alt, temperature
+LOCKSTEP_FLAG = 1              # HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
+
+
+class SimLinkError(RuntimeError):
+    """The autopilot link could not be opened or was lost in a way we cannot recover from."""
+
+
+def parse_listen(conn: str):
+    """'tcpin:HOST:PORT' / 'tcp:HOST:PORT' (listen) or 'udpin:HOST:PORT' -> (kind, host, port)."""
+    try:
+        kind, host, port = conn.split(":")
+        port = int(port)
+    except ValueError as exc:
+        raise SimLinkError(f"bad simulator link {conn!r}: expected tcpin:HOST:PORT or udpin:HOST:PORT") from exc
+    kind = {"tcp": "tcp", "tcpin": "tcp", "udp": "udp", "udpin": "udp"}.get(kind)
+    if kind is None or not (0 < port < 65536):
+        raise SimLinkError(f"bad simulator link {conn!r}: expected tcpin:HOST:PORT or udpin:HOST:PORT")
+    return kind, host, port
+
+
+class _Transport:
+    """One autopilot peer over TCP (accepted) or UDP (address learnt from its first datagram)."""
+
+    def __init__(self, conn: str, accept_timeout: float | None = None):
+        self.kind, host, port = parse_listen(conn)
+        self.peer = None
+        if self.kind == "tcp":
+            self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            self.listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            self.listener.bind((host, port))
+            self.listener.listen(1)
+            self.sock = None
+        else:
+            self.listener = None
+            self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            self.sock.bind((host, port))
+        self.accept_timeout = accept_timeout
+
+    @property
+    def address(self):
+        return (self.listener or self.sock).getsockname()
+
+    def accept(self) -> bool:
+        if self.kind == "udp":
+            return True
+        self.listener.settimeout(self.accept_timeout)
+        try:
+            sock, _ = self.listener.accept()
+        except socket.timeout:
+            return False
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.sock = sock
+        return True
+
+    def recv(self, timeout: float | None) -> bytes | None:
+        """Bytes received, b'' when the peer closed (TCP), None on timeout."""
+        ready, _, _ = select.select([self.sock], [], [], timeout)
+        if not ready:
+            return None
+        if self.kind == "tcp":
+            try:
+                data = self.sock.recv(65536)
+            except ConnectionError:
+                return b""
+            return data
+        data, addr = self.sock.recvfrom(65536)
+        self.peer = addr
+        return data
+
+    def send(self, data: bytes) -> None:
+        try:
+            if self.kind == "tcp":
+                self.sock.sendall(data)
+            elif self.peer is not None:
+                self.sock.sendto(data, self.peer)
+        except OSError:
+            pass  # the peer is gone; recv() will notice
+
+    def drop_peer(self) -> None:
+        if self.kind == "tcp" and self.sock is not None:
+            self.sock.close()
+            self.sock = None
+
+    def close(self) -> None:
+        if self.sock is not None:
+            self.sock.close()
+        if self.listener is not None:
+            self.listener.close()
+
+
+class SimServer:
+    """Runs a ``sim.vehicle.Vehicle`` against one PX4-protocol autopilot.
+
+    rate_hz: physics and HIL_SENSOR rate.  state_hz, esc_hz, battery_hz: rates of
+    HIL_STATE_QUATERNION, ESC_STATUS and BATTERY_STATUS (rounded to whole physics steps).
+    """
+
+    def __init__(self, vehicle, link: str = "tcpin:127.0.0.1:4560", *, rate_hz: float = 1000.0,
+                 lockstep: bool = True, state_hz: float = 250.0, esc_hz: float = 250.0,
+                 battery_hz: float = 10.0, duration: float | None = None, truth_log: str | None = None,
+                 truth_hz: float = 50.0, log=None):
+        if not 50.0 <= rate_hz <= 4000.0:
+            raise ValueError(f"sensor rate must be within 50..4000 Hz, got {rate_hz}")
+        self.vehicle = vehicle
+        self.link = link
+        self.dt = 1.0 / rate_hz
+        self.dt_us = int(round(1e6 / rate_hz))
+        self.lockstep = lockstep
+        self.duration = duration
+        self._every = {
+            "state": max(1, round(rate_hz / state_hz)) if state_hz > 0 else 0,
+            "esc": max(1, round(rate_hz / esc_hz)) if esc_hz > 0 else 0,
+            "battery": max(1, round(rate_hz / battery_hz)) if battery_hz > 0 else 0,
+            "truth": max(1, round(rate_hz / truth_hz)) if truth_hz > 0 else 0,
+        }
+        self.mav = mavlink.MAVLink(None, srcSystem=SIM_SYSID, srcComponent=SIM_COMPID)
+        self.reader = hil_codec.FrameReader()
+        self.controls = (0.0,) * 16
+        self.armed = False
+        self.steps = 0
+        self.seq = 0
+        self.truth_log_path = truth_log
+        self._truth_file = None
+        self.log = log or (lambda text: print(text, file=sys.stderr, flush=True))
+        self.transport = None
+        self.stats = {"actuator_frames": 0, "crc_errors": 0, "reconnects": 0}
+
+    # --------------------------------------------------------------- messages out
+    def _next_seq(self) -> int:
+        s = self.seq
+        self.seq = (s + 1) & 0xFF
+        return s
+
+    def _pack(self, msg) -> bytes:
+        self.mav.seq = self._next_seq()
+        return msg.pack(self.mav)
+
+    def sensor_frames(self) -> bytes:
+        v = self.vehicle
+        t_us = v.time_us
+        s = v.sensors()
+        # The low-rate messages of this sample go first: HIL_SENSOR triggers the autopilot's cycle.
+        out = []
+        step = self.steps
+        every = self._every
+        if every["state"] and step % every["state"] == 0:
+            out.append(self._state_frame(t_us))
+        if every["esc"] and step % every["esc"] == 0:
+            out.extend(self._esc_frames(t_us))
+        if every["battery"] and step % every["battery"] == 0:
+            out.append(self._battery_frame())
+        out.append(hil_codec.encode_hil_sensor(
+            self._next_seq(), SIM_SYSID, SIM_COMPID, t_us,
+            s.accel[0], s.accel[1], s.accel[2], s.gyro[0], s.gyro[1], s.gyro[2],
+            s.mag[0], s.mag[1], s.mag[2], s.abs_pressure, 0.0, s.pressure_alt, s.temperature,
+            HIL_SENSOR_ALL_FIELDS, 0))
+        return b"".join(out)
+
+    def _state_frame(self, t_us: int) -> bytes:
+        v = self.vehicle
+        qw, qx, qy, qz = v.quaternion
+        p, q, r = v.rates
+        x, y, z = v.position
+        vx, vy, vz = v.velocity
+        lat0, lon0 = 47.3977419, 8.5455938  # PX4's default home (Zurich), degrees
+        lat = lat0 + math.degrees(x / 6378137.0)
+        lon = lon0 + math.degrees(y / (6378137.0 * math.cos(math.radians(lat0))))
+        acc = v.sensors().accel
+        msg = mavlink.MAVLink_hil_state_quaternion_message(
+            t_us, [qw, qx, qy, qz], p, q, r, int(lat * 1e7), int(lon * 1e7), int(round(-z * 1000.0)),
+            _i16(vx * 100.0), _i16(vy * 100.0), _i16(vz * 100.0), 0, 0,
+            _i16(acc[0] / 9.80665 * 1000.0), _i16(acc[1] / 9.80665 * 1000.0), _i16(acc[2] / 9.80665 * 1000.0))
+        return self._pack(msg)
+
+    def _esc_frames(self, t_us: int) -> list:
+        speeds = self.vehicle.rotor_speeds
+        frames = []
+        to_rpm = 60.0 / (2.0 * math.pi)
+        for first in range(0, len(speeds), 4):
+            chunk = list(speeds[first:first + 4]) + [0.0] * (4 - len(speeds[first:first + 4]))
+            msg = mavlink.MAVLink_esc_status_message(
+                first, t_us, [int(round(n * to_rpm)) for n in chunk], [0.0] * 4, [0.0] * 4)
+            frames.append(self._pack(msg))
+        return frames
+
+    def _battery_frame(self) -> bytes:
+        v = self.vehicle
+        volts = v.battery_voltage
+        cells = [65535] * 10
+        cells[0] = min(65534, int(volts * 1000.0))  # all cells in the first field, as PX4 SITL does
+        msg = mavlink.MAVLink_battery_status_message(
+            0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 2500, cells,
+            int(v.battery_current * 100.0), -1, -1, int(round(v.battery_remaining)))
+        return self._pack(msg)
+
+    # --------------------------------------------------------------- messages in
+    def _handle(self, data: bytes) -> int:
+        """Feed received bytes; returns the number of HIL_ACTUATOR_CONTROLS frames seen."""
+        self.reader.feed(data)
+        count = 0
+        for msgid, _sysid, _compid, payload, _raw in self.reader.frames():
+            if msgid == MSG_HIL_ACTUATOR_CONTROLS:
+                _t, controls, mode, _flags = hil_codec.decode_hil_actuator_controls(payload)
+                self.controls = controls
+                self.armed = bool(mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+                count += 1
+            elif msgid == MSG_HEARTBEAT:
+                self.heartbeat_seen = True
+        self.stats["actuator_frames"] += count
+        self.stats["crc_errors"] = self.reader.crc_errors
+        return count
+
+    def _wait_heartbeat(self) -> bool:
+        self.heartbeat_seen = False
+        while not self.heartbeat_seen:
+            data = self.transport.recv(1.0)
+            if data == b"":
+                return False
+            if data:
+                self._handle(data)
+        return True
+
+    # --------------------------------------------------------------- truth log
+    def _log_truth(self) -> None:
+        if self._truth_file is None:
+            return
+        v = self.vehicle
+        row = {"t": v.time_us * 1e-6, "pos": list(v.position), "vel": list(v.velocity),
+               "q": list(v.quaternion), "rates": list(v.rates), "on_ground": v.on_ground}
+        row.update(v.truth())
+        self._truth_file.write(json.dumps(row) + "\n")
+
+    # --------------------------------------------------------------- main loop
+    def run(self) -> dict:
+        self.transport = _Transport(self.link)
+        if self.truth_log_path:
+            self._truth_file = open(self.truth_log_path, "w", buffering=1 << 16)
+        self.log(f"arc-sim: listening on {self.link} ({'lockstep' if self.lockstep else 'real time'}, "
+                 f"{1.0 / self.dt:.0f} Hz)")
+        try:
+            while True:
+                if not self.transport.accept():
+                    continue
+                if not self._wait_heartbeat():
+                    self.transport.drop_peer()
+                    continue
+                self.log("arc-sim: autopilot connected")
+                finished = self._lockstep_loop() if self.lockstep else self._realtime_loop()
+                if finished:
+                    break
+                self.stats["reconnects"] += 1
+                self.transport.drop_peer()
+                self.log("arc-sim: autopilot link lost, waiting for it to come back")
+        finally:
+            if self._truth_file is not None:
+                self._truth_file.close()
+            self.transport.close()
+        return self.stats
+
+    def _done(self) -> bool:
+        return self.duration is not None and self.vehicle.time_us >= int(self.duration * 1e6)
+
+    def _step(self) -> None:
+        every = self._every["truth"]
+        if every and self.steps % every == 0:
+            self._log_truth()
+        self.vehicle.step(self.controls, self.dt)
+        self.steps += 1
+
+    def _lockstep_loop(self) -> bool:
+        transport = self.transport
+        while not self._done():
+            transport.send(self.sensor_frames())
+            got = 0
+            waited = 0.0
+            while got == 0:
+                data = transport.recv(1.0)
+                if data == b"":
+                    return False
+                if data is None:
+                    waited += 1.0
+                    if transport.kind == "udp" and waited >= 1.0:
+                        transport.send(self.sensor_frames())  # a datagram may have been lost
+                    if waited >= 30.0:
+                        return False
+                    continue
+                got = self._handle(data)
+            self._step()
+        return True
+
+    def _realtime_loop(self) -> bool:
+        transport = self.transport
+        start = time.monotonic() - self.vehicle.time_us * 1e-6
+        while not self._done():
+            transport.send(self.sensor_frames())
+            self._step()
+            deadline = start + self.vehicle.time_us * 1e-6
+            while True:
+                remaining = deadline - time.monotonic()
+                data = transport.recv(max(0.0, remaining))
+                if data == b"":
+                    return False
+                if data:
+                    self._handle(data)
+                if remaining <= 0.0:
+                    break
+            if time.monotonic() - deadline > 0.5:
+                start = time.monotonic() - self.vehicle.time_us * 1e-6  # we fell behind: do not sprint
+        return True
+
+
+def _i16(value: float) -> int:
+    return max(-32768, min(32767, int(round(value))))
