@@ -1,0 +1,185 @@
+"""Run a scenario: the simulator and the onboard process as two OS processes in lockstep over
+loopback MAVLink (TCP for the vehicle link), with this process listening on the onboard's GCS
+link (UDP) like a ground station.  Nothing is mocked: the figures come from the telemetry the
+onboard sends and from the simulator's truth log.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from sim.cli import resolve_vehicle
+from sim.scenarios import SCENARIOS, Scenario, inertia_summary
+from sim.vehicle_file import load_vehicle
+
+
+def free_port(kind=socket.SOCK_STREAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _truth_inertia(config):
+    v = config.vehicle
+    inertia = list(v.inertia)
+    if v.products is not None:
+        inertia += list(v.products)
+    return inertia
+
+
+def sim_command(scenario: Scenario, vehicle_path: str, port: int, truth_log: str, seed: int = 0):
+    cmd = [sys.executable, "-m", "sim.cli", "--vehicle", str(vehicle_path), "--link", f"tcpin:127.0.0.1:{port}",
+           "--rate", str(scenario.rate_hz), "--duration", str(scenario.duration), "--seed", str(seed),
+           "--truth-log", truth_log]
+    if scenario.test_stand:
+        cmd.append("--test-stand")
+    if not scenario.motor_dynamics:
+        cmd.append("--no-motor-dynamics")
+    if scenario.gyro_noise is not None:
+        cmd += ["--gyro-noise", str(scenario.gyro_noise)]
+    if scenario.gyro_quantization is not None:
+        cmd += ["--gyro-quantization", str(scenario.gyro_quantization)]
+    return cmd
+
+
+def onboard_command(scenario: Scenario, vehicle_path: str, port: int, gcs_port: int, state_dir: str, params: dict):
+    cmd = [sys.executable, "-m", "onboard.cli", "--vehicle-link", f"tcp:127.0.0.1:{port}",
+           "--gcs", f"udpout:127.0.0.1:{gcs_port}", "--airframe", str(vehicle_path), "--state-dir", state_dir,
+           "--auto"]
+    if scenario.test_stand:
+        cmd.append("--test-stand")
+    for name, value in params.items():
+        cmd += ["--param", f"{name}={value}"]
+    return cmd
+
+
+class Telemetry:
+    """What a ground station would record from the onboard's GCS link."""
+
+    def __init__(self):
+        self.inertia_t, self.inertia = [], []
+        self.rate_t, self.rate_errors, self.rate_rows = [], [], []
+        self.mass_t, self.mass = [], []
+        self.statustext = []
+        self.messages = 0
+
+    def add(self, msg) -> None:
+        self.messages += 1
+        kind = msg.get_type()
+        if kind == "ARC_INERTIA":
+            self.inertia_t.append(msg.time_boot_ms * 1e-3)
+            self.inertia.append(list(msg.inertia) + list(msg.products))
+        elif kind == "ARC_RATE_LOOP":
+            self.rate_t.append(msg.time_boot_ms * 1e-3)
+            self.rate_errors.append(tuple(m - r for m, r in zip(msg.rate_meas, msg.rate_ref)))
+            self.rate_rows.append((list(msg.rate_des), list(msg.rate_ref), list(msg.rate_meas)))
+        elif kind == "ARC_MASS":
+            self.mass_t.append(msg.time_boot_ms * 1e-3)
+            self.mass.append((msg.mass, msg.variance, msg.flags))
+        elif kind == "STATUSTEXT":
+            self.statustext.append(msg.text)
+
+
+def run_scenario(name: str, vehicle: str | None = None, params: dict | None = None, seed: int = 0,
+                 duration: float | None = None, wall_timeout: float = 600.0, keep_dir: str | None = None) -> dict:
+    """Run one scenario end to end and return its summary dict (the --json object)."""
+    from protocol.links import open_link
+
+    base = SCENARIOS[name]
+    scenario = Scenario(**{**base.__dict__, **({"duration": duration} if duration else {})})
+    vehicle_path = resolve_vehicle(vehicle or scenario.vehicle)
+    config = load_vehicle(vehicle_path)
+    all_params = {**scenario.params, **(params or {})}
+
+    workdir = keep_dir or tempfile.mkdtemp(prefix=f"arc-{name}-")
+    Path(workdir).mkdir(parents=True, exist_ok=True)
+    truth_log = os.path.join(workdir, "truth.jsonl")
+    state_dir = os.path.join(workdir, "state")
+    port = free_port()
+    gcs = open_link("udpin:127.0.0.1:0", 255, 190)
+    gcs_port = gcs.port.getsockname()[1]
+    gcs.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    logs = {k: open(os.path.join(workdir, f"{k}.log"), "w") for k in ("sim", "onboard")}
+    started = time.monotonic()
+    sim = subprocess.Popen(sim_command(scenario, vehicle_path, port, truth_log, seed), stdout=logs["sim"],
+                           stderr=subprocess.STDOUT, env=env)
+    onboard = subprocess.Popen(onboard_command(scenario, vehicle_path, port, gcs_port, state_dir, all_params),
+                               stdout=logs["onboard"], stderr=subprocess.STDOUT, env=env)
+    telemetry = Telemetry()
+    try:
+        while sim.poll() is None:
+            if time.monotonic() - started > wall_timeout:
+                raise TimeoutError(f"scenario {name} did not finish within {wall_timeout} s of wall time")
+            if onboard.poll() is not None:
+                raise RuntimeError(f"onboard process exited early with code {onboard.returncode}; "
+                                   f"see {workdir}/onboard.log")
+            msg = gcs.recv_match(blocking=True, timeout=0.2)
+            while msg is not None:
+                telemetry.add(msg)
+                msg = gcs.recv_match(blocking=False)
+        # Drain what is still in the socket buffer.
+        deadline = time.monotonic() + 0.5
+        while time.monotonic() < deadline:
+            msg = gcs.recv_match(blocking=True, timeout=0.1)
+            if msg is None:
+                break
+            telemetry.add(msg)
+    finally:
+        wall = time.monotonic() - started
+        for proc in (onboard, sim):
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+        for proc in (onboard, sim):
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        for handle in logs.values():
+            handle.close()
+        gcs.close()
+    if sim.returncode not in (0, -signal.SIGTERM):
+        raise RuntimeError(f"simulator exited with code {sim.returncode}; see {workdir}/sim.log")
+
+    truth_rows = [json.loads(line) for line in open(truth_log)] if os.path.exists(truth_log) else []
+    truth = _truth_inertia(config)
+    summary = {
+        "scenario": name,
+        "description": scenario.description,
+        "vehicle": config.vehicle.name,
+        "sim_time_s": truth_rows[-1]["t"] if truth_rows else 0.0,
+        "wall_time_s": wall,
+        "transport": "mavlink-tcp",
+        "rate_hz": scenario.rate_hz,
+        "params": all_params,
+    }
+    estimates = [h[: len(truth)] for h in telemetry.inertia]
+    summary.update(inertia_summary(truth, telemetry.inertia_t, estimates, telemetry.rate_errors))
+    if truth_rows and not scenario.test_stand:
+        worst_tilt = max(_tilt_deg(row["q"]) for row in truth_rows)
+        summary["max_tilt_deg"] = worst_tilt
+        if worst_tilt > 80.0:
+            summary["diverged"] = True
+    summary["telemetry_messages"] = telemetry.messages
+    summary["statustext"] = telemetry.statustext[-20:]
+    summary["workdir"] = workdir
+    summary["_telemetry"] = telemetry
+    summary["_truth_rows"] = truth_rows
+    return summary
+
+
+def _tilt_deg(q) -> float:
+    w, x, y, z = q
+    r33 = 1.0 - 2.0 * (x * x + y * y)
+    return math.degrees(math.acos(max(-1.0, min(1.0, r33))))
