@@ -190,7 +190,7 @@ _default_table: dict[int, tuple[int, int]] | None = None
 def _dialect_table() -> dict[int, tuple[int, int]]:
     global _default_table
     if _default_table is None:
-        from pymavlink.dialects.v20 import common as mavlink
+        from protocol.dialect import mavlink
 
         _default_table = message_table(mavlink)
     return _default_table
@@ -293,10 +293,10 @@ def parse_slow(msgid: int, payload: bytes, sysid: int = 0, compid: int = 0, seq:
     Raises ``KeyError`` for an id the dialect does not know.
     """
     global _slow_mav
-    from pymavlink.dialects.v20 import common as mavlink
+    from protocol.dialect import mavlink, new_mav
 
     if _slow_mav is None:
-        _slow_mav = mavlink.MAVLink(None, 0, 0)
+        _slow_mav = new_mav(0, 0)
     cls = mavlink.mavlink_map[msgid]
     frame = pack_frame(msgid, cls.crc_extra, bytes(payload), seq, sysid, compid)
     return _slow_mav.decode(bytearray(frame))

@@ -1,0 +1,146 @@
+<?xml version="1.0"?>
+<!-- ARC: adaptive rate control for multirotors (MRAC with online inertia and mass estimation).
+     Equation numbers refer to T. Hinzmann, "Adaptive Rate Control for Multirotor UAVs", ETH Zurich ASL, 2014.
+     Message ids 46000-46009 are reserved for ARC (clear of every dialect pymavlink ships: see
+     tests/test_protocol_dialect.py). Regenerate protocol/arc_mavlink.py with
+     `python -m protocol.dialect.regenerate` after editing this file. -->
+<mavlink>
+  <include>common.xml</include>
+  <enums>
+    <enum name="ARC_CONTROLLER">
+      <description>Rate controller in charge (parameter ARC_CTRL).</description>
+      <entry value="0" name="ARC_CONTROLLER_P">
+        <description>Baseline proportional rate controller, no adaptation.</description>
+      </entry>
+      <entry value="1" name="ARC_CONTROLLER_MRAC">
+        <description>Model reference adaptive control: adaptation law eq. 5.20, control law eq. 5.21.</description>
+      </entry>
+      <entry value="2" name="ARC_CONTROLLER_COMPOSITE">
+        <description>Composite adaptation: tracking error and prediction error drive the estimate.</description>
+      </entry>
+    </enum>
+    <enum name="ARC_MODIFICATION">
+      <description>Robustness modification of the adaptation law (parameter ARC_MOD).</description>
+      <entry value="0" name="ARC_MODIFICATION_NONE">
+        <description>Plain adaptation law eq. 5.20.</description>
+      </entry>
+      <entry value="1" name="ARC_MODIFICATION_DEADZONE">
+        <description>Dead-zone: no adaptation while the tracking error is below ARC_DZ.</description>
+      </entry>
+      <entry value="2" name="ARC_MODIFICATION_SIGMA">
+        <description>Sigma modification: leakage towards the initial estimate, gain ARC_SIGMA.</description>
+      </entry>
+      <entry value="3" name="ARC_MODIFICATION_EMOD">
+        <description>e-modification: leakage scaled by the tracking error norm.</description>
+      </entry>
+      <entry value="4" name="ARC_MODIFICATION_PROJECTION">
+        <description>Projection of the estimate onto [ARC_J_MIN, ARC_J_MAX].</description>
+      </entry>
+    </enum>
+    <enum name="ARC_AXIS" bitmask="true">
+      <description>Body axes (FRD), as bits.</description>
+      <entry value="1" name="ARC_AXIS_X">
+        <description>Roll axis.</description>
+      </entry>
+      <entry value="2" name="ARC_AXIS_Y">
+        <description>Pitch axis.</description>
+      </entry>
+      <entry value="4" name="ARC_AXIS_Z">
+        <description>Yaw axis.</description>
+      </entry>
+    </enum>
+    <enum name="ARC_MASS_MODE">
+      <description>Mass estimator model (parameter MASS_MODE, thesis ch. 6).</description>
+      <entry value="0" name="ARC_MASS_MODE_GENERAL">
+        <description>General flight: thrust and vertical acceleration from attitude and accelerometer.</description>
+      </entry>
+      <entry value="1" name="ARC_MASS_MODE_HOVER">
+        <description>Hover: thrust balances weight.</description>
+      </entry>
+    </enum>
+    <enum name="ARC_MASS_FLAG" bitmask="true">
+      <description>Mass estimator state.</description>
+      <entry value="1" name="ARC_MASS_FLAG_LEARNING">
+        <description>The estimate is being updated.</description>
+      </entry>
+      <entry value="2" name="ARC_MASS_FLAG_IMPLAUSIBLE">
+        <description>The estimate failed the plausibility check.</description>
+      </entry>
+      <entry value="4" name="ARC_MASS_FLAG_FALLBACK">
+        <description>The fallback mass (MASS_INIT) is in use for thrust feed-forward.</description>
+      </entry>
+      <entry value="8" name="ARC_MASS_FLAG_KN_CALIBRATION">
+        <description>Thrust constant calibration is running.</description>
+      </entry>
+    </enum>
+    <enum name="ARC_MONITOR_FLAG" bitmask="true">
+      <description>Health monitor conditions of the onboard process.</description>
+      <entry value="1" name="ARC_MONITOR_FLAG_DRIFT">
+        <description>Parameter drift: the estimate moves without persistent excitation.</description>
+      </entry>
+      <entry value="2" name="ARC_MONITOR_FLAG_BURSTING">
+        <description>Bursting: tracking error bursts after a period of low excitation.</description>
+      </entry>
+      <entry value="4" name="ARC_MONITOR_FLAG_ADAPTATION_FROZEN">
+        <description>Adaptation is frozen (thrust gate, saturation or command).</description>
+      </entry>
+      <entry value="8" name="ARC_MONITOR_FLAG_MASS_IMPLAUSIBLE">
+        <description>The mass estimate is implausible.</description>
+      </entry>
+      <entry value="16" name="ARC_MONITOR_FLAG_TORQUE_BOUND">
+        <description>The torque bound of eq. 5.51 exceeds the torque the actuators can deliver.</description>
+      </entry>
+      <entry value="32" name="ARC_MONITOR_FLAG_SATURATED">
+        <description>At least one rotor command is saturated.</description>
+      </entry>
+      <entry value="64" name="ARC_MONITOR_FLAG_GCS_LOST">
+        <description>No heartbeat from the ground station.</description>
+      </entry>
+      <entry value="128" name="ARC_MONITOR_FLAG_VEHICLE_LINK_LOST">
+        <description>No sensor data on the vehicle link.</description>
+      </entry>
+    </enum>
+  </enums>
+  <messages>
+    <message id="46000" name="ARC_INERTIA">
+      <description>Inertia estimate of the adaptive rate controller (the adapted parameter vector of eq. 5.20).</description>
+      <field type="uint32_t" name="time_boot_ms" units="ms">Timestamp (time since system boot, from the vehicle link clock).</field>
+      <field type="float[3]" name="inertia" units="kg.m^2">Estimated principal moments of inertia Jxx, Jyy, Jzz.</field>
+      <field type="float[3]" name="products" units="kg.m^2">Estimated products of inertia Jyz, Jxz, Jxy; 0 with the 3-parameter law.</field>
+      <field type="float[3]" name="excitation">Persistent-excitation measure per axis (x, y, z); larger is better excited.</field>
+      <field type="uint8_t" name="converged" enum="ARC_AXIS" display="bitmask">Axes whose estimate has converged.</field>
+      <field type="uint8_t" name="adapting" enum="ARC_AXIS" display="bitmask">Axes whose estimate is being adapted right now.</field>
+      <field type="uint8_t" name="controller" enum="ARC_CONTROLLER">Rate controller in charge.</field>
+      <field type="uint8_t" name="modification" enum="ARC_MODIFICATION">Robustness modification of the adaptation law.</field>
+      <field type="uint8_t" name="param_count">Number of adapted inertia parameters: 3 (diagonal) or 6 (full tensor).</field>
+    </message>
+    <message id="46001" name="ARC_MASS">
+      <description>Mass estimate (recursive least squares, thesis ch. 6).</description>
+      <field type="uint32_t" name="time_boot_ms" units="ms">Timestamp (time since system boot, from the vehicle link clock).</field>
+      <field type="float" name="mass" units="kg">Estimated vehicle mass.</field>
+      <field type="float" name="variance" units="kg^2">Variance of the mass estimate.</field>
+      <field type="float" name="kn_estimate" units="N/(rad/s)^2">Estimated rotor thrust constant kn (thrust = kn n^2).</field>
+      <field type="float" name="thrust" units="N">Total thrust used by the estimator.</field>
+      <field type="uint8_t" name="mode" enum="ARC_MASS_MODE">Estimator model.</field>
+      <field type="uint8_t" name="flags" enum="ARC_MASS_FLAG" display="bitmask">Estimator state.</field>
+    </message>
+    <message id="46002" name="ARC_RATE_LOOP">
+      <description>Rate loop signals: desired, reference-model and measured body rates (FRD), commanded torque and thrust.</description>
+      <field type="uint32_t" name="time_boot_ms" units="ms">Timestamp (time since system boot, from the vehicle link clock).</field>
+      <field type="float[3]" name="rate_des" units="rad/s">Desired body rates from the high-level controller.</field>
+      <field type="float[3]" name="rate_ref" units="rad/s">Reference model body rates.</field>
+      <field type="float[3]" name="rate_meas" units="rad/s">Measured body rates (gyro).</field>
+      <field type="float[3]" name="torque" units="Nm">Commanded body torque (eq. 5.21).</field>
+      <field type="float" name="thrust" units="N">Commanded total thrust.</field>
+    </message>
+    <message id="46003" name="ARC_MONITOR">
+      <description>Health of the onboard process: monitor flags, torque bound and timing.</description>
+      <field type="uint32_t" name="time_boot_ms" units="ms">Timestamp (time since system boot, from the vehicle link clock).</field>
+      <field type="uint32_t" name="flags" enum="ARC_MONITOR_FLAG" display="bitmask">Active monitor conditions.</field>
+      <field type="float" name="torque_bound" units="Nm">Conservative upper bound on the commanded torque, eq. 5.51.</field>
+      <field type="float" name="torque_available" units="Nm">Torque the actuators can deliver about the weakest axis.</field>
+      <field type="float" name="cycle_us_p99" units="us">99th percentile of the control cycle's computation time.</field>
+      <field type="uint32_t" name="signing_rejected">Number of packets rejected for a bad or missing signature since boot.</field>
+    </message>
+  </messages>
+</mavlink>
