@@ -102,6 +102,14 @@
     </enum>
   </enums>
   <messages>
+    <message id="291" name="ESC_STATUS">
+      <description>ESC information for higher rate streaming (as in upstream MAVLink common.xml, id 291, which the pymavlink release we use does not ship). The simulator sends it with the rotor speeds; the onboard uses measured speeds for thrust and motor-gain estimation (thesis sec. 7.2.1).</description>
+      <field type="uint8_t" name="index">Index of the first ESC in this message. minValue = 0, maxValue = 60, increment = 4.</field>
+      <field type="uint64_t" name="time_usec" units="us">Timestamp (UNIX Epoch time or time since system boot). The receiving end can infer timestamp format (since 1.1.1970 or since system boot) by checking for the magnitude of the number.</field>
+      <field type="int32_t[4]" name="rpm" units="rpm">Reported motor RPM from each ESC (negative for reverse rotation).</field>
+      <field type="float[4]" name="voltage" units="V">Voltage measured from each ESC.</field>
+      <field type="float[4]" name="current" units="A">Current measured from each ESC.</field>
+    </message>
     <message id="46000" name="ARC_INERTIA">
       <description>Inertia estimate of the adaptive rate controller (the adapted parameter vector of eq. 5.20).</description>
       <field type="uint32_t" name="time_boot_ms" units="ms">Timestamp (time since system boot, from the vehicle link clock).</field>
