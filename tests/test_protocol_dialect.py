@@ -10,6 +10,9 @@ from protocol.dialect import mavlink, new_mav, regenerate, use_in_mavutil
 
 ARC_IDS = range(46000, 46010)
 ARC_MESSAGES = {"ARC_INERTIA": 46000, "ARC_MASS": 46001, "ARC_RATE_LOOP": 46002, "ARC_MONITOR": 46003}
+# Upstream common.xml messages our pymavlink release lacks, copied into arc.xml:
+# name -> (id, CRC_EXTRA and payload length of upstream's generated C headers).
+BACKPORTS = {"ESC_STATUS": (291, 10, 57)}
 
 
 def test_committed_module_is_what_mavgen_generates(tmp_path):
@@ -25,12 +28,18 @@ def test_arc_id_range_is_free_in_pymavlinks_all_dialect():
 
 def test_arc_messages_have_their_ids_inside_the_reserved_range():
     ours = {cls.msgname: msgid for msgid, cls in mavlink.mavlink_map.items() if msgid not in pymavlink_all.mavlink_map}
-    assert ours == ARC_MESSAGES
+    assert ours == ARC_MESSAGES | {name: msgid for name, (msgid, _, _) in BACKPORTS.items()}
+
+
+def test_backported_messages_match_upstream_on_the_wire():
+    for name, (msgid, crc_extra, length) in BACKPORTS.items():
+        cls = mavlink.mavlink_map[msgid]
+        assert (cls.msgname, cls.crc_extra, cls.unpacker.size) == (name, crc_extra, length)
 
 
 def test_shared_messages_are_wire_compatible_with_pymavlinks_all():
     for msgid, cls in mavlink.mavlink_map.items():
-        if msgid in ARC_IDS:
+        if msgid not in pymavlink_all.mavlink_map:
             continue
         other = pymavlink_all.mavlink_map[msgid]
         assert (cls.msgname, cls.crc_extra, cls.unpacker.size) == (other.msgname, other.crc_extra, other.unpacker.size)
