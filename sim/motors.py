@@ -1,0 +1,126 @@
+"""Rotors: actuator dynamics (thesis sec. 3.4), thrust, torques and rotor angular momentum.
+
+Actuator dynamics: each rotor is a first-order lag (PT1) with gain K and time constant T,
+
+    n_dot = (K n_cmd - n) / T                      (Hummingbird: T = 0.05 s, K = 0.9, fig. 3.4)
+
+integrated exactly for a command held over the step: n += (K n_cmd - n) (1 - exp(-dt / T)).
+n_cmd is clamped to [min_speed, max_speed] first. With `dynamics=False` (thesis simulation case I)
+the rotor follows the command instantly and exactly, n = n_cmd: the gain is ignored as well, so that
+case I is an ideal actuator.
+
+Loads (eq. 3.7-3.13 generalised to any rotor layout, see sim/airframe.py for the derivation):
+    thrust of rotor i  T_i = kn n_i^2 along body -z
+    torque             r_i x (0, 0, -T_i) = (-(y_i - c_y) T_i, (x_i - c_x) T_i, 0) about the CoM c
+    reaction torque    +km T_i about body z for a ccw rotor, -km T_i for a cw rotor
+
+Propeller gyroscopic effect (eq. 3.4): a rotor spinning at n about body z has angular momentum
+Jr n along +z (down) if it turns clockwise seen from above and along -z if counter-clockwise, so
+the rotors carry h_r = (0, 0, Jr sum_i d_i n_i), d_i = +1 cw, -1 ccw, and the body feels
+-w x h_r = Jr (sum_ccw n - sum_cw n) w x e_z. For the quad-plus (rotors 2, 4 ccw) that is
+eq. 3.4: tau = Jr w x (0, 0, 1) sum_i (-1)^i n_i, i.e. L = +Jr q Omega, M = -Jr p Omega with
+Omega = -n1 + n2 - n3 + n4 (the thesis prints eq. 3.5 with the opposite sign of L; eq. 3.4 and 3.6
+agree with the physics used here). The rigid body applies it (sim/rigid_body.py, h_r).
+
+Loads for the rigid-body step are averaged over the step: thrust and torques from the mean of
+n_i^2 at the start and end of the step (trapezoid), h_r from the mean of n_i.
+"""
+from __future__ import annotations
+
+import math
+
+
+class Motors:
+    """The vehicle's rotors: speeds (rad/s) with PT1 lag, and the loads they produce."""
+
+    def __init__(self, rotors, *, kn: float, km: float, time_constant: float, gain: float,
+                 min_speed: float, max_speed: float, dynamics: bool = True,
+                 rotor_inertia: float = 0.0, gyro: bool = False, com=(0.0, 0.0, 0.0),
+                 initial_speeds=None):
+        self.rotors = tuple(rotors)
+        self.n = len(self.rotors)
+        self.kn = float(kn)
+        self.km = float(km)
+        self.time_constant = float(time_constant)
+        self.gain = float(gain)
+        self.min_speed = float(min_speed)
+        self.max_speed = float(max_speed)
+        self.dynamics = bool(dynamics)
+        self.rotor_inertia = float(rotor_inertia)
+        self.gyro = bool(gyro)
+        if self.dynamics and not self.time_constant > 0.0:
+            raise ValueError("time_constant must be > 0 s")
+        self._alpha_dt = None
+        self._alpha = 0.0
+        if initial_speeds is None:
+            self.speeds = [0.0] * self.n
+        else:
+            self.speeds = [float(v) for v in initial_speeds]
+            if len(self.speeds) != self.n:
+                raise ValueError(f"initial_speeds needs {self.n} values")
+        # spin sign for h_r: +1 cw (momentum along +z FRD), -1 ccw; times Jr
+        self._hcoef = [(-r.yaw_sign) * self.rotor_inertia for r in self.rotors]
+        self.set_com(com)
+        # loads of the last step (mean over the step)
+        self.thrust = self.L = self.M = self.N = self.hz = 0.0
+        self.update_loads_now()
+
+    def set_com(self, com) -> None:
+        """Rotor lever arms are taken about `com` (body FRD, m, relative to the reference point)."""
+        cx, cy, _ = (float(v) for v in com)
+        self.com = (cx, cy, float(com[2]))
+        self._cl = [-(r.position[1] - cy) * self.kn for r in self.rotors]
+        self._cm = [(r.position[0] - cx) * self.kn for r in self.rotors]
+        self._cn = [r.yaw_sign * self.km * self.kn for r in self.rotors]
+
+    def steady_speed(self, n_cmd: float) -> float:
+        """The speed a held command settles at (rad/s): K clamp(n_cmd), or clamp(n_cmd) without dynamics."""
+        c = min(self.max_speed, max(self.min_speed, n_cmd))
+        return self.gain * c if self.dynamics else c
+
+    def _loads(self, sq):
+        t = l = m = nn = 0.0
+        kn = self.kn
+        for s, cl, cm, cn in zip(sq, self._cl, self._cm, self._cn):
+            t += s
+            l += cl * s
+            m += cm * s
+            nn += cn * s
+        return kn * t, l, m, nn
+
+    def update_loads_now(self) -> None:
+        """Set the load outputs from the current speeds (no averaging)."""
+        sp = self.speeds
+        self.thrust, self.L, self.M, self.N = self._loads([s * s for s in sp])
+        self.hz = sum(c * s for c, s in zip(self._hcoef, sp)) if self.gyro else 0.0
+
+    def step(self, n_cmd, dt: float) -> None:
+        """Advance the rotor speeds by dt with the commands n_cmd (rad/s, one per rotor, finite)."""
+        lo, hi = self.min_speed, self.max_speed
+        old = self.speeds
+        if self.dynamics:
+            if dt != self._alpha_dt:
+                self._alpha_dt = dt
+                self._alpha = -math.expm1(-dt / self.time_constant)
+            a = self._alpha
+            k = self.gain
+            new = [n + (k * (lo if c < lo else hi if c > hi else c) - n) * a for n, c in zip(old, n_cmd)]
+        else:
+            new = [lo if c < lo else hi if c > hi else c for c in n_cmd]
+        self.speeds = new
+        sq = [0.5 * (a * a + b * b) for a, b in zip(old, new)]
+        t = l = m = nn = 0.0
+        for s, cl, cm, cn in zip(sq, self._cl, self._cm, self._cn):
+            t += s
+            l += cl * s
+            m += cm * s
+            nn += cn * s
+        self.thrust = self.kn * t
+        self.L, self.M, self.N = l, m, nn
+        if self.gyro:
+            self.hz = 0.5 * sum(c * (a + b) for c, a, b in zip(self._hcoef, old, new))
+
+    def rotor_thrusts(self) -> list[float]:
+        """Thrust of each rotor now (N)."""
+        kn = self.kn
+        return [kn * s * s for s in self.speeds]

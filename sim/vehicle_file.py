@@ -1,0 +1,534 @@
+"""Vehicle files: TOML descriptions of the true vehicle (mass, inertia, motors, sensors, battery,
+airframe, payload events), validated strictly.
+
+The keys are a contract (tests and users write them). Required keys are marked *; everything else
+has the default shown. Units SI, body frame FRD (x forward, y right, z down), world NED.
+
+    [vehicle]
+    name*            str
+    mass*            kg, > 0                       mass of the empty vehicle
+    inertia*         [Jxx, Jyy, Jzz] kg m^2, each > 0, triangle inequality (Jxx + Jyy >= Jzz, ...)
+    products         [Jyz, Jxz, Jxy] kg m^2, default [0, 0, 0]: the off-diagonal ENTRIES of the
+                     tensor J = [[Jxx, Jxy, Jxz], [Jxy, Jyy, Jyz], [Jxz, Jyz, Jzz]] (thesis eq. 5.2,
+                     order of eq. 5.3), not negated products; J must be positive definite and its
+                     principal moments must satisfy the triangle inequality
+
+    [motors]         (sec. 3.4: n_dot = (gain n_cmd - n) / time_constant)
+    time_constant*   s, 0 < T <= 10
+    gain*            -, 0 < K <= 2
+
+    [sensors]        (optional table)
+    gyro_noise       rad/s, >= 0, 1-sigma white noise per sample         default 0
+    gyro_bias        [3] rad/s, |b| <= 10, constant                       default [0, 0, 0]
+    gyro_quantization rad/s, >= 0, quantisation step (0 = off)            default 0
+    accel_noise      m/s^2, >= 0, 1-sigma per sample                      default 0
+    accel_bias       [3] m/s^2, |b| <= 100                                default [0, 0, 0]
+    mag_noise        gauss, >= 0, 1-sigma per sample                      default 0
+    mag_field        [3] gauss NED, |B| <= 10, earth field                default Zurich (0.216, 0.008, 0.424)
+    baro_noise       m, >= 0, 1-sigma of pressure altitude per sample     default 0
+    home_altitude    m AMSL of z = 0, -500 .. 10000                       default 0
+
+    [battery]        (optional table; see sim/battery.py)
+    cells            int, 1 .. 24, LiPo cells in series                   default 3
+    capacity_mah     mAh, > 0                                             default 2100
+    internal_resistance  ohm (whole pack), >= 0                           default 0.045
+    power_coefficient    W/N^1.5, >= 0: P = k sum_i T_i^1.5 + idle_power  default 15
+    idle_power       W, >= 0 (avionics)                                   default 1
+    initial_charge   -, 0 < soc <= 1                                      default 1
+
+    [airframe]       (the onboard reads this table too, onboard/airframe.py: keep them compatible)
+    name*            str
+    kn*              N/(rad/s)^2, > 0: thrust of one rotor T = kn n^2
+    km*              m, > 0: reaction torque = km * thrust
+    max_speed*       rad/s, > min_speed: HIL_ACTUATOR_CONTROLS controls[i] = n_cmd,i / max_speed
+    min_speed*       rad/s, >= 0, the command is clamped to [min_speed, max_speed]
+    rotor_inertia    kg m^2, >= 0, Jr of eq. 3.4 (used with Vehicle(propeller_gyro=True)) default 0
+    geometry         "quad_plus" | "quad_x" | "hexa_x"  (with arm_length; instead of rotor tables)
+    arm_length       m, > 0, centre to rotor
+    [[airframe.rotor]]   one table per rotor, in actuator output order (error keys count from 0:
+                         airframe.rotor[0] is the first table)
+    position*        [3] m body FRD, relative to the reference point (the empty vehicle's CoM)
+    spin*            "cw" | "ccw" seen from above; a ccw rotor's reaction torque on the body is
+                     +km*thrust about body z (down)
+    Exactly one of `geometry` (+ `arm_length`) or the rotor tables must be given; the rotors must
+    control roll, pitch, yaw and thrust independently (allocation matrix of rank 4).
+
+    [[payload]]      (optional, any number; applied in time order, cf. thesis fig. 7.2/7.3)
+    time*            s, >= 0, simulation time of the event
+    action*          "pickup" | "drop"
+    mass*            kg, > 0, mass picked up or dropped
+    inertia          [3] kg m^2, >= 0, the payload's own (Jxx, Jyy, Jzz) about its CoM  default [0, 0, 0]
+    offset           [3] m body FRD, the payload's CoM relative to the reference point  default [0, 0, 0]
+    A drop removes exactly what the same (mass, inertia, offset) added; the vehicle must stay
+    physical (mass > 0, valid inertia) after every event.
+
+A file with an unknown key (at any level), a value of the wrong type, a value outside its range or a
+missing required value is refused with VehicleFileError naming the key, e.g.
+"vehicle.mass: must be > 0 kg, got -1".
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sim.airframe import GEOMETRIES, SPINS, Rotor, allocation_matrix, build_geometry
+from sim.rigid_body import (Tensor, add_tensors, inertia_problem, inertia_tensor, parallel_axis)
+from sim.sensors import DEFAULT_MAG_FIELD
+
+VEHICLES_DIR = Path(__file__).resolve().parent / "vehicles"
+
+
+class VehicleFileError(ValueError):
+    """A vehicle file was refused. `key` is the dotted key at fault ("vehicle.mass"), `source` the file."""
+
+    def __init__(self, key: str, message: str, source: str = ""):
+        self.key = key
+        self.source = source
+        self.reason = message
+        text = f"{key}: {message}" if key else message
+        super().__init__(f"{source}: {text}" if source else text)
+
+
+# ----------------------------------------------------------------------------------------------
+# Configuration dataclasses
+# ----------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class MotorConfig:
+    time_constant: float
+    gain: float
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    gyro_noise: float = 0.0
+    gyro_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gyro_quantization: float = 0.0
+    accel_noise: float = 0.0
+    accel_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    mag_noise: float = 0.0
+    mag_field: tuple[float, float, float] = DEFAULT_MAG_FIELD
+    baro_noise: float = 0.0
+    home_altitude: float = 0.0
+
+
+@dataclass(frozen=True)
+class BatteryConfig:
+    cells: int = 3
+    capacity_mah: float = 2100.0
+    internal_resistance: float = 0.045
+    power_coefficient: float = 15.0
+    idle_power: float = 1.0
+    initial_charge: float = 1.0
+
+
+@dataclass(frozen=True)
+class AirframeConfig:
+    name: str
+    kn: float
+    km: float
+    max_speed: float
+    rotors: tuple[Rotor, ...]
+    min_speed: float = 0.0
+    rotor_inertia: float = 0.0
+    geometry: str | None = None
+    arm_length: float | None = None
+
+    def allocation_matrix(self, com=(0.0, 0.0, 0.0)) -> np.ndarray:
+        return allocation_matrix(self.rotors, self.kn, self.km, com)
+
+
+@dataclass(frozen=True)
+class PayloadEvent:
+    time: float
+    action: str  # "pickup" | "drop"
+    mass: float
+    inertia: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    @property
+    def time_us(self) -> int:
+        return int(round(self.time * 1e6))
+
+
+@dataclass(frozen=True)
+class MassProperties:
+    mass: float                          # kg
+    com: tuple[float, float, float]      # m, body FRD, relative to the reference point
+    inertia: Tensor                      # kg m^2 about the CoM (eq. 5.2 entries)
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    name: str
+    mass: float
+    inertia: tuple[float, float, float]
+    motors: MotorConfig
+    airframe: AirframeConfig
+    products: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    sensors: SensorConfig = field(default_factory=SensorConfig)
+    battery: BatteryConfig = field(default_factory=BatteryConfig)
+    payload: tuple[PayloadEvent, ...] = ()
+    source: str = ""
+
+    def inertia_tensor(self) -> Tensor:
+        return inertia_tensor(self.inertia, self.products)
+
+    def base_mass_properties(self) -> MassProperties:
+        return MassProperties(self.mass, (0.0, 0.0, 0.0), self.inertia_tensor())
+
+
+# ----------------------------------------------------------------------------------------------
+# Mass composition (payload pickup/drop)
+# ----------------------------------------------------------------------------------------------
+
+class MassComposition:
+    """Mass, first moment and inertia about the reference point; payloads add or remove linearly."""
+
+    def __init__(self, mass: float, inertia_about_com: Tensor, com=(0.0, 0.0, 0.0)):
+        self.mass = float(mass)
+        self.moment = tuple(self.mass * float(c) for c in com)
+        self.j_ref = add_tensors(inertia_about_com, parallel_axis(self.mass, com))
+
+    def apply(self, event: PayloadEvent) -> None:
+        sign = 1.0 if event.action == "pickup" else -1.0
+        m = sign * event.mass
+        self.mass += m
+        self.moment = tuple(s + m * d for s, d in zip(self.moment, event.offset))
+        own = inertia_tensor(event.inertia)
+        self.j_ref = add_tensors(self.j_ref, add_tensors(own, parallel_axis(event.mass, event.offset)),
+                                 sign)
+
+    def properties(self) -> MassProperties:
+        if not self.mass > 0.0:
+            return MassProperties(self.mass, (0.0, 0.0, 0.0), self.j_ref)
+        com = tuple(s / self.mass for s in self.moment)
+        j = add_tensors(self.j_ref, parallel_axis(self.mass, com), -1.0)
+        # symmetrise exactly against rounding
+        j = ((j[0][0], j[0][1], j[0][2]), (j[0][1], j[1][1], j[1][2]), (j[0][2], j[1][2], j[2][2]))
+        return MassProperties(self.mass, com, j)  # type: ignore[arg-type]
+
+
+# ----------------------------------------------------------------------------------------------
+# Strict table reader
+# ----------------------------------------------------------------------------------------------
+
+_REQUIRED = object()
+
+
+def _typename(v) -> str:
+    return {bool: "boolean", int: "integer", float: "number", str: "string", list: "array",
+            dict: "table"}.get(type(v), type(v).__name__)
+
+
+def _fmt(v) -> str:
+    return repr(v)
+
+
+class _Table:
+    def __init__(self, data: dict, path: str, source: str):
+        self.data = data
+        self.path = path
+        self.source = source
+        self.seen: set[str] = set()
+
+    def key(self, k: str) -> str:
+        return f"{self.path}.{k}" if self.path else k
+
+    def err(self, k: str, msg: str) -> VehicleFileError:
+        return VehicleFileError(self.key(k), msg, self.source)
+
+    def _get(self, k, default, what):
+        self.seen.add(k)
+        if k not in self.data:
+            if default is _REQUIRED:
+                raise self.err(k, f"missing (required: {what})")
+            return _REQUIRED
+        return self.data[k]
+
+    @staticmethod
+    def _range_msg(v, unit, gt, ge, lt, le):
+        u = f" {unit}" if unit else ""
+        if gt is not None and not v > gt:
+            return f"must be > {gt:g}{u}, got {_fmt(v)}"
+        if ge is not None and not v >= ge:
+            return f"must be >= {ge:g}{u}, got {_fmt(v)}"
+        if lt is not None and not v < lt:
+            return f"must be < {lt:g}{u}, got {_fmt(v)}"
+        if le is not None and not v <= le:
+            return f"must be <= {le:g}{u}, got {_fmt(v)}"
+        return None
+
+    def number(self, k, unit="", *, default=_REQUIRED, gt=None, ge=None, lt=None, le=None) -> float:
+        what = f"a number in {unit}" if unit else "a number"
+        v = self._get(k, default, what)
+        if v is _REQUIRED:
+            return default
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise self.err(k, f"must be {what}, got {_typename(v)} {_fmt(v)}")
+        if not math.isfinite(v):
+            raise self.err(k, f"must be finite, got {_fmt(v)}")
+        msg = self._range_msg(v, unit, gt, ge, lt, le)
+        if msg:
+            raise self.err(k, msg)
+        return float(v)
+
+    def integer(self, k, unit="", *, default=_REQUIRED, ge=None, le=None) -> int:
+        what = f"an integer ({unit})" if unit else "an integer"
+        v = self._get(k, default, what)
+        if v is _REQUIRED:
+            return default
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise self.err(k, f"must be {what}, got {_typename(v)} {_fmt(v)}")
+        msg = self._range_msg(v, unit, None, ge, None, le)
+        if msg:
+            raise self.err(k, msg)
+        return v
+
+    def string(self, k, *, default=_REQUIRED, choices=None) -> str:
+        what = "one of " + ", ".join(f'"{c}"' for c in choices) if choices else "a string"
+        v = self._get(k, default, what)
+        if v is _REQUIRED:
+            return default
+        if not isinstance(v, str):
+            raise self.err(k, f"must be {what}, got {_typename(v)} {_fmt(v)}")
+        if choices and v not in choices:
+            raise self.err(k, f"must be {what}, got {_fmt(v)}")
+        if not choices and not v.strip():
+            raise self.err(k, "must not be empty")
+        return v
+
+    def vector(self, k, n, unit="", *, default=_REQUIRED, gt=None, ge=None, max_abs=None):
+        what = f"an array of {n} numbers" + (f" in {unit}" if unit else "")
+        v = self._get(k, default, what)
+        if v is _REQUIRED:
+            return default
+        if not isinstance(v, list) or len(v) != n:
+            got = f"{len(v)} elements" if isinstance(v, list) else f"{_typename(v)} {_fmt(v)}"
+            raise self.err(k, f"must be {what}, got {got}")
+        out = []
+        for i, e in enumerate(v):
+            if isinstance(e, bool) or not isinstance(e, (int, float)):
+                raise self.err(k, f"element {i} must be a number, got {_typename(e)} {_fmt(e)}")
+            if not math.isfinite(e):
+                raise self.err(k, f"element {i} must be finite, got {_fmt(e)}")
+            msg = self._range_msg(e, unit, gt, ge, None, None)
+            if msg:
+                raise self.err(k, f"element {i} {msg}")
+            if max_abs is not None and abs(e) > max_abs:
+                raise self.err(k, f"element {i} must be within +-{max_abs:g} {unit}, got {_fmt(e)}")
+            out.append(float(e))
+        return tuple(out)
+
+    def table(self, k, *, required=False) -> "_Table":
+        v = self._get(k, _REQUIRED if required else None, "a table")
+        if v is _REQUIRED or v is None:
+            return _Table({}, self.key(k), self.source)
+        if not isinstance(v, dict):
+            raise self.err(k, f"must be a table, got {_typename(v)} {_fmt(v)}")
+        return _Table(v, self.key(k), self.source)
+
+    def tables(self, k) -> list["_Table"]:
+        v = self._get(k, None, "an array of tables")
+        if v is _REQUIRED or v is None:
+            return []
+        if not isinstance(v, list) or not all(isinstance(e, dict) for e in v):
+            raise self.err(k, f"must be an array of tables ([[{self.key(k)}]]), got {_typename(v)}")
+        return [_Table(e, f"{self.key(k)}[{i}]", self.source) for i, e in enumerate(v)]
+
+    def has(self, k) -> bool:
+        return k in self.data
+
+    def done(self) -> None:
+        unknown = [k for k in self.data if k not in self.seen]
+        if unknown:
+            known = ", ".join(sorted(self.seen)) or "none"
+            raise self.err(unknown[0], f"unknown key (known keys here: {known})")
+
+
+# ----------------------------------------------------------------------------------------------
+# Parsing
+# ----------------------------------------------------------------------------------------------
+
+def _parse_vehicle(t: _Table):
+    v = t.table("vehicle", required=True)
+    name = v.string("name")
+    mass = v.number("mass", "kg", gt=0.0)
+    inertia = v.vector("inertia", 3, "kg m^2", gt=0.0)
+    products = v.vector("products", 3, "kg m^2", default=(0.0, 0.0, 0.0))
+    v.done()
+    diag_problem = inertia_problem(inertia_tensor(inertia))
+    if diag_problem:
+        raise v.err("inertia", diag_problem)
+    problem = inertia_problem(inertia_tensor(inertia, products))
+    if problem:
+        raise v.err("products", f"with these products the inertia tensor is not physical: {problem}")
+    return name, mass, inertia, products
+
+
+def _parse_motors(t: _Table) -> MotorConfig:
+    m = t.table("motors", required=True)
+    cfg = MotorConfig(time_constant=m.number("time_constant", "s", gt=0.0, le=10.0),
+                      gain=m.number("gain", "", gt=0.0, le=2.0))
+    m.done()
+    return cfg
+
+
+def _parse_sensors(t: _Table) -> SensorConfig:
+    s = t.table("sensors")
+    d = SensorConfig()
+    cfg = SensorConfig(
+        gyro_noise=s.number("gyro_noise", "rad/s", default=d.gyro_noise, ge=0.0),
+        gyro_bias=s.vector("gyro_bias", 3, "rad/s", default=d.gyro_bias, max_abs=10.0),
+        gyro_quantization=s.number("gyro_quantization", "rad/s", default=d.gyro_quantization, ge=0.0),
+        accel_noise=s.number("accel_noise", "m/s^2", default=d.accel_noise, ge=0.0),
+        accel_bias=s.vector("accel_bias", 3, "m/s^2", default=d.accel_bias, max_abs=100.0),
+        mag_noise=s.number("mag_noise", "gauss", default=d.mag_noise, ge=0.0),
+        mag_field=s.vector("mag_field", 3, "gauss", default=d.mag_field, max_abs=10.0),
+        baro_noise=s.number("baro_noise", "m", default=d.baro_noise, ge=0.0),
+        home_altitude=s.number("home_altitude", "m", default=d.home_altitude, ge=-500.0, le=10000.0),
+    )
+    s.done()
+    return cfg
+
+
+def _parse_battery(t: _Table) -> BatteryConfig:
+    b = t.table("battery")
+    d = BatteryConfig()
+    cfg = BatteryConfig(
+        cells=b.integer("cells", "cells", default=d.cells, ge=1, le=24),
+        capacity_mah=b.number("capacity_mah", "mAh", default=d.capacity_mah, gt=0.0),
+        internal_resistance=b.number("internal_resistance", "ohm", default=d.internal_resistance,
+                                     ge=0.0),
+        power_coefficient=b.number("power_coefficient", "W/N^1.5", default=d.power_coefficient,
+                                   ge=0.0),
+        idle_power=b.number("idle_power", "W", default=d.idle_power, ge=0.0),
+        initial_charge=b.number("initial_charge", "", default=d.initial_charge, gt=0.0, le=1.0),
+    )
+    b.done()
+    return cfg
+
+
+def _parse_airframe(t: _Table) -> AirframeConfig:
+    a = t.table("airframe", required=True)
+    kn = a.number("kn", "N/(rad/s)^2", gt=0.0)
+    km = a.number("km", "m", gt=0.0)
+    max_speed = a.number("max_speed", "rad/s", gt=0.0)
+    min_speed = a.number("min_speed", "rad/s", ge=0.0)
+    if not max_speed > min_speed:
+        raise a.err("max_speed", f"must be > airframe.min_speed ({min_speed:g} rad/s), got {max_speed!r}")
+    rotor_inertia = a.number("rotor_inertia", "kg m^2", default=0.0, ge=0.0)
+    geometry = a.string("geometry", default=None, choices=tuple(GEOMETRIES))
+    arm_length = a.number("arm_length", "m", default=None, gt=0.0)
+    rotor_tables = a.tables("rotor")
+    name = a.string("name")
+    rotors = []
+    for rt in rotor_tables:
+        pos = rt.vector("position", 3, "m")
+        spin = rt.string("spin", choices=SPINS)
+        rt.done()
+        rotors.append(Rotor(pos, spin))
+    a.done()
+    if geometry is not None and rotor_tables:
+        raise a.err("geometry", "give either geometry (+ arm_length) or [[airframe.rotor]] tables, not both")
+    if geometry is not None:
+        if arm_length is None:
+            raise a.err("arm_length", f"missing (required with geometry = \"{geometry}\": a number in m)")
+        rotors = list(build_geometry(geometry, arm_length))
+    elif arm_length is not None:
+        raise a.err("arm_length", "only meaningful with airframe.geometry")
+    if not rotors:
+        raise a.err("rotor", "missing: give [[airframe.rotor]] tables or airframe.geometry + arm_length")
+    rank = int(np.linalg.matrix_rank(allocation_matrix(rotors, 1.0, 1.0)))
+    if rank < 4:
+        raise a.err("rotor", f"the rotors cannot control roll, pitch, yaw and thrust independently "
+                             f"(allocation matrix rank {rank} < 4)")
+    return AirframeConfig(name=name, kn=kn, km=km, max_speed=max_speed, rotors=tuple(rotors),
+                          min_speed=min_speed, rotor_inertia=rotor_inertia, geometry=geometry,
+                          arm_length=arm_length)
+
+
+def _parse_payload(t: _Table, mass, inertia, products) -> tuple[PayloadEvent, ...]:
+    events = []
+    for pt in t.tables("payload"):
+        ev = PayloadEvent(time=pt.number("time", "s", ge=0.0),
+                          action=pt.string("action", choices=("pickup", "drop")),
+                          mass=pt.number("mass", "kg", gt=0.0),
+                          inertia=pt.vector("inertia", 3, "kg m^2", default=(0.0, 0.0, 0.0), ge=0.0),
+                          offset=pt.vector("offset", 3, "m", default=(0.0, 0.0, 0.0)))
+        pt.done()
+        if any(ev.inertia):
+            problem = inertia_problem(inertia_tensor(ev.inertia)) if min(ev.inertia) > 0 else None
+            if problem:
+                raise pt.err("inertia", problem)
+        events.append((ev, pt))
+    events.sort(key=lambda e: e[0].time)
+    comp = MassComposition(mass, inertia_tensor(inertia, products))
+    for ev, pt in events:
+        comp.apply(ev)
+        props = comp.properties()
+        if not props.mass > 0.0:
+            raise pt.err("mass", f"after this {ev.action} at t = {ev.time:g} s the vehicle's mass "
+                                 f"would be {props.mass:g} kg (must stay > 0)")
+        problem = inertia_problem(props.inertia, rel_tol=1e-6)
+        if problem:
+            raise pt.err("inertia", f"after this {ev.action} at t = {ev.time:g} s the vehicle's "
+                                    f"inertia would not be physical: {problem}")
+    return tuple(e for e, _ in events)
+
+
+def vehicle_from_dict(data: dict, source: str = "") -> VehicleConfig:
+    """Validate a parsed TOML document (a dict) into a VehicleConfig; raises VehicleFileError."""
+    if not isinstance(data, dict):
+        raise VehicleFileError("", "a vehicle description must be a table", source)
+    top = _Table(data, "", source)
+    name, mass, inertia, products = _parse_vehicle(top)
+    motors = _parse_motors(top)
+    sensors = _parse_sensors(top)
+    battery = _parse_battery(top)
+    airframe = _parse_airframe(top)
+    payload = _parse_payload(top, mass, inertia, products)
+    top.done()
+    return VehicleConfig(name=name, mass=mass, inertia=inertia, products=products, motors=motors,
+                         airframe=airframe, sensors=sensors, battery=battery, payload=payload,
+                         source=source)
+
+
+def load_vehicle_text(text: str, source: str = "<text>") -> VehicleConfig:
+    """Parse and validate a vehicle description given as TOML text."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise VehicleFileError("", f"TOML syntax error: {e}", source) from None
+    return vehicle_from_dict(data, source)
+
+
+def shipped_vehicles() -> list[str]:
+    """Names of the vehicle files shipped in sim/vehicles/ ("hummingbird", "hexa", ...)."""
+    return sorted(p.stem for p in VEHICLES_DIR.glob("*.toml"))
+
+
+def resolve_vehicle(name_or_path) -> Path:
+    """A path to a vehicle file: an existing path, or the name of a shipped vehicle."""
+    p = Path(name_or_path)
+    if p.is_file():
+        return p
+    shipped = VEHICLES_DIR / f"{p.name}.toml" if p.suffix == "" else VEHICLES_DIR / p.name
+    if len(p.parts) == 1 and shipped.is_file():
+        return shipped
+    raise VehicleFileError("", f"no vehicle file {str(name_or_path)!r} "
+                               f"(shipped vehicles: {', '.join(shipped_vehicles())})")
+
+
+def load_vehicle(path) -> VehicleConfig:
+    """Load and validate a vehicle file (a path, or the name of a shipped vehicle, e.g. "hummingbird")."""
+    p = resolve_vehicle(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise VehicleFileError("", f"cannot read: {e}", str(p)) from None
+    return load_vehicle_text(text, source=str(p))
