@@ -1,6 +1,7 @@
 """Airframe loading: only the [airframe] table is read, and it is validated."""
 
 import math
+from pathlib import Path
 
 import pytest
 
@@ -185,3 +186,25 @@ def test_airframe_is_frozen():
         af.kn = 2.0  # type: ignore[misc]
     assert af.max_rotor_thrust == pytest.approx(1e-5 * 1000.0**2)
     assert af.min_rotor_thrust == 0.0
+
+
+# -- consistency with the sim (the truth): same shorthand geometries, every vehicle file loads --
+
+SIM_VEHICLES = sorted((Path(__file__).parent.parent / "sim" / "vehicles").glob("*.toml"))
+
+
+@pytest.mark.parametrize("geometry", ["quad_plus", "quad_x", "hexa_x"])
+def test_shorthand_geometries_match_the_sims(geometry):
+    sim_airframe = pytest.importorskip("sim.airframe")
+    ours = geometry_rotors(geometry, 0.23)
+    theirs = sim_airframe.build_geometry(geometry, 0.23)
+    assert len(ours) == len(theirs)
+    for (x, y, z, s), rotor in zip(ours, theirs):
+        assert (x, y, z) == pytest.approx(rotor.position, abs=1e-12)
+        assert s == rotor.yaw_sign
+
+
+@pytest.mark.parametrize("path", SIM_VEHICLES, ids=lambda p: p.name)
+def test_every_sim_vehicle_file_loads(path):
+    af = load_airframe(path)
+    assert af.n_rotors >= 4 and af.kn > 0.0

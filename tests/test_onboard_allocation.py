@@ -175,3 +175,14 @@ def test_layout_without_independent_axes_is_refused():
     rotors = [(0.2, 0.0, 0.0, 1.0), (-0.2, 0.0, 0.0, -1.0), (0.4, 0.0, 0.0, -1.0), (-0.4, 0.0, 0.0, 1.0)]
     with pytest.raises(AllocationError, match="rank"):
         Allocator(make_airframe(rotors))
+
+
+@pytest.mark.parametrize("name", sorted(GEOMETRIES))
+def test_wrench_equals_the_sims_allocation_matrix(name):
+    sim_airframe = pytest.importorskip("sim.airframe")
+    af = make_airframe(GEOMETRIES[name])
+    alloc = Allocator(af)
+    rotors = [sim_airframe.Rotor((x, y, z), "ccw" if s > 0 else "cw") for x, y, z, s in af.rotors]
+    a = sim_airframe.allocation_matrix(rotors, KN, KM)
+    n = np.random.default_rng(2).uniform(200.0, 800.0, size=af.n_rotors)
+    np.testing.assert_allclose(alloc.wrench(list(n)), a @ n**2, rtol=1e-12, atol=1e-15)
