@@ -20,11 +20,11 @@ from dataclasses import dataclass, field
 
 from onboard import flight
 from onboard.allocation import Allocator
-from onboard.attitude_hold import AltitudeHold, AttitudeHold
+from onboard.attitude_hold import AltitudeHold, AttitudeHold, quaternion_from_euler
 from onboard.baseline import ProportionalRateController
 from onboard.excitation import IN_FLIGHT, TEST_STAND
 from onboard.links import VehicleLink
-from onboard.mass_estimator import MassEstimator
+from onboard.mass_estimator import MassEstimator, MassMode
 from onboard.motor_gain import MotorGainEstimator
 from onboard.mrac import RateMRAC
 from onboard.persistence import StateStore
@@ -105,7 +105,8 @@ class OnboardNode:
             if name not in self.params:
                 raise ValueError(f"unknown parameter {name}")
             self.params[name] = value
-        self.param_server = ParamServer(PARAMS, self.params, on_set=self._on_param_set)
+        self.param_server = ParamServer(PARAMS, self.params, on_set=self._on_param_set,
+                                        system_id=config.system_id, component_id=1, explain=True)
         self.params = self.param_server.values
 
         # Algorithms.
@@ -120,11 +121,16 @@ class OnboardNode:
         else:
             self.mrac.set_estimate(init)
         self.baseline = ProportionalRateController(p["ARC_P_RATE"])
-        self.attitude_hold = AttitudeHold(p["ARC_ATT_P"])
-        self.altitude_hold = AltitudeHold(p["ARC_ALT_P"], p["ARC_VZ_P"])
+        self.attitude_hold = AttitudeHold(p["ARC_ATT_P"], max_rate=(4.0, 4.0, 2.0))
+        # Thrust limits keep torque headroom at both ends (the allocator gives thrust priority).
+        self.altitude_hold = AltitudeHold(p["ARC_ALT_P"], p["ARC_VZ_P"], thrust_min=0.05 * self.max_thrust,
+                                          thrust_max=0.85 * self.max_thrust)
         mass0 = saved.get("mass") if saved and saved.get("mass") else p["MASS_INIT"]
-        self.mass = MassEstimator(mass0=mass0, P0=p["MASS_P0"], R=p["MASS_R"], forgetting=p["MASS_LAMBDA"],
-                                  mode=int(p["MASS_MODE"]), kn=airframe.kn)
+        self.mass = MassEstimator(airframe.kn, mode=_mass_mode(p["MASS_MODE"]), initial_mass=mass0,
+                                  P0=p["MASS_P0"], R=p["MASS_R"], forgetting=p["MASS_LAMBDA"])
+        self.mass_learned = bool(saved and saved.get("mass"))
+        self.mass_learning = False
+        self.mass_fallback = mass0
         self.motor_gain = MotorGainEstimator(self.n_rotors, airframe.max_speed)
         self.supervisor = flight.FlightSupervisor(test_stand=config.test_stand)
         self.manoeuvre = TEST_STAND if config.test_stand else IN_FLIGHT
@@ -161,6 +167,7 @@ class OnboardNode:
         self.yaw_sp = None
         self.auto_stage = 0 if config.auto else -1
         self.saturated = False
+        self.spool = 0.0
 
         # I/O state.
         self.vehicle = VehicleLink(config.vehicle_link)
@@ -186,46 +193,50 @@ class OnboardNode:
         elif name == "ARC_MOT_TAU":
             self.mrac.set_actuator_tau(value)
         elif name == "ARC_P_RATE":
-            self.baseline.set_gain(value)
+            self.baseline.set_gains(value)
         elif name == "ARC_ATT_P":
-            self.attitude_hold.set_gain(value)
-        elif name in ("ARC_ALT_P", "ARC_VZ_P"):
-            self.altitude_hold.set_gains(p["ARC_ALT_P"], p["ARC_VZ_P"])
-        elif name in ("MASS_LAMBDA", "MASS_R"):
-            self.mass.set_noise(R=p["MASS_R"], forgetting=p["MASS_LAMBDA"])
+            self.attitude_hold.k_att = (float(value),) * 3
+        elif name == "ARC_ALT_P":
+            self.altitude_hold.k_z = float(value)
+        elif name == "ARC_VZ_P":
+            self.altitude_hold.k_vz = float(value)
+        elif name == "MASS_LAMBDA":
+            self.mass.rls.forgetting = float(value)
+        elif name == "MASS_R":
+            self.mass.rls.R = float(value)
         elif name == "MASS_MODE":
-            self.mass.mode = int(value)
+            self.mass.mode = _mass_mode(value)
         self._save()
 
     # ================================================================= commands
-    def _cmd_arm(self, msg):
-        verdict = self.supervisor.arm(msg.param1 >= 0.5, on_ground=not self.airborne)
+    def _cmd_arm(self, params, msg):
+        verdict = self.supervisor.arm(params[0] >= 0.5, on_ground=not self.airborne)
         if verdict.accepted and self.supervisor.mode == flight.IDLE:
             self.mrac.reset_tracking()
             self.yaw_sp = None
         return self._ack(verdict)
 
-    def _cmd_takeoff(self, msg):
-        alt = msg.param7 if msg.param7 and math.isfinite(msg.param7) else self.config.takeoff_altitude
+    def _cmd_takeoff(self, params, msg):
+        alt = params[6] if params[6] and math.isfinite(params[6]) else self.config.takeoff_altitude
         return self._ack(self.supervisor.takeoff(alt, self.altitude))
 
-    def _cmd_land(self, msg):
+    def _cmd_land(self, params, msg):
         return self._ack(self.supervisor.land())
 
-    def _cmd_calibrate(self, msg):
-        if msg.param1 >= 0.5:
+    def _cmd_calibrate(self, params, msg):
+        if params[0] >= 0.5:
             verdict = self.supervisor.start_calibration(self.t, self.manoeuvre.duration)
             if verdict.accepted:
-                self.statustext(mavlink.MAV_SEVERITY_INFO, "ARC: calibration manoeuvre started")
-                return mavlink.MAV_RESULT_IN_PROGRESS, 0, ""
+                self.calibration_requester = (msg.get_srcSystem(), msg.get_srcComponent())
+                return mavlink.MAV_RESULT_IN_PROGRESS, 0, "ARC: calibration manoeuvre started"
             return self._ack(verdict)
         return self._ack(self.supervisor.stop_calibration())
 
-    def _ack(self, verdict):
+    @staticmethod
+    def _ack(verdict):
         if verdict.accepted:
-            return mavlink.MAV_RESULT_ACCEPTED, 0, ""
-        self.statustext(mavlink.MAV_SEVERITY_WARNING, verdict.reason)
-        return mavlink.MAV_RESULT_DENIED, 0, verdict.reason
+            return mavlink.MAV_RESULT_ACCEPTED, None, ""
+        return mavlink.MAV_RESULT_DENIED, None, verdict.reason
 
     def calibration_progress(self) -> int:
         sup = self.supervisor
@@ -258,21 +269,21 @@ class OnboardNode:
 
         sup = self.supervisor
         self._auto_pilot(t)
-        self.airborne = (not self.config.test_stand) and self.altitude > 0.08 and self.thrust > 0.0
+        self.airborne = (not self.config.test_stand) and self.thrust > 0.0 and (
+            self.altitude > 0.05 or (self.altitude > 0.02 and self.climb_rate > 0.1))
         sup.update(t, dt, self.altitude, on_ground=not self.airborne and sup.mode == flight.LANDING
                    and self.altitude < 0.08)
 
         # ---- high level: w_des and collective thrust
         qw, qx, qy, qz = self.quat
         tilt_cos = 1.0 - 2.0 * (qx * qx + qy * qy)  # cos(phi) cos(theta) = R33
-        if sup.mode in (flight.DISARMED, flight.IDLE):
-            rate_des = (0.0, 0.0, 0.0)
-            thrust = 0.0
-            self.altitude_hold.reset()
-            self.yaw_sp = None
-        elif self.config.test_stand:
+        if self.config.test_stand and sup.armed:
             rate_des = self._calibration_rates(t) if sup.calibrating else (0.0, 0.0, 0.0)
             thrust = TEST_STAND_THRUST_FRACTION * self.max_thrust
+        elif sup.mode in (flight.DISARMED, flight.IDLE):
+            rate_des = (0.0, 0.0, 0.0)
+            thrust = 0.0
+            self.yaw_sp = None
         else:
             if self.yaw_sp is None:
                 self.yaw_sp = _yaw(self.quat)
@@ -287,13 +298,14 @@ class OnboardNode:
                 elif axis == 2:
                     ff[2] = rate
                     self.yaw_sp += rate * dt
-            rate_des = self.attitude_hold.update(self.quat, roll_off, pitch_off, self.yaw_sp, ff)
-            mass = self.mass.mass_for_control
-            thrust = self.altitude_hold.thrust(sup.altitude_sp, self.altitude, self.climb_rate, mass,
-                                               tilt_cos, dt)
-            if sup.mode == flight.TAKEOFF and not self.airborne:
-                # Spool up gently until lift-off: the mass is not known on the ground.
-                self.spool = min(getattr(self, "spool", 0.0) + 0.4 * self.max_thrust * dt, thrust)
+            q_sp = quaternion_from_euler(roll_off, pitch_off, self.yaw_sp)
+            rate_des = self.attitude_hold.update(self.quat, q_sp, ff)
+            thrust = self.altitude_hold.update(-sup.altitude_sp, -self.altitude, -self.climb_rate,
+                                               self.mass_for_control(), tilt_cos)
+            if sup.mode == flight.TAKEOFF and not self.airborne and not self.mass_learned:
+                # The mass is not known on the ground: spool up gently until lift-off, then the
+                # mass estimate (learning from the first airborne sample) takes over.
+                self.spool = min(self.spool + 0.25 * self.max_thrust * dt, self.altitude_hold.thrust_max)
                 thrust = self.spool
             else:
                 self.spool = 0.0
@@ -308,7 +320,7 @@ class OnboardNode:
                                  and int(self.params["ARC_CTRL"]) == 1)
         mrac_torque = self.mrac.update(rate_des[0], rate_des[1], rate_des[2], p, q, r, dt, adapt)
         if int(self.params["ARC_CTRL"]) == 0:
-            torque = self.baseline.update(rate_des, (p, q, r))
+            torque = self.baseline.update(p, q, r, rate_des[0], rate_des[1], rate_des[2])
         else:
             torque = mrac_torque
         if not armed:
@@ -335,15 +347,28 @@ class OnboardNode:
             controls[i] = cmd[i] * inv_max
 
         # ---- estimators fed by what the motors really do
-        rotor_speeds = speeds_meas if speeds_meas is not None else self.motor_gain.model_speeds
-        thrust_applied = self.airframe.kn * sum(n * n for n in rotor_speeds)
+        if speeds_meas is None:  # no ESC telemetry: the commanded speeds through the motor model (7.2.1)
+            gains = self.motor_gain.gains
+            speeds_meas = [m * k for m, k in zip(self.motor_gain.model, gains)]
+        thrust_applied = self.airframe.kn * sum(n * n for n in speeds_meas)
         self.thrust_applied = thrust_applied
-        self.mass.update(thrust_applied, self.accel, self.quat, airborne=self.airborne and armed)
+        self.mass_learning = self.mass.update_thrust(thrust_applied, self.quat, self.accel,
+                                                     airborne=self.airborne and armed)
+        if self.mass_learning:
+            self.mass_learned = True
 
         # ---- telemetry and persistence in vehicle time
         self._telemetry(t)
         if self.store and t - self.last_save_t >= 5.0:
             self._save()
+
+    def mass_for_control(self) -> float:
+        """The mass the thrust feed-forward uses: the estimate while plausible, else the last plausible one."""
+        if not self.mass_learned:
+            return self.mass_fallback
+        if self.mass.is_plausible(self.max_thrust):
+            self.mass_fallback = self.mass.mass
+        return self.mass_fallback
 
     def _calibration_rates(self, t):
         axis, rate, _angle = self.manoeuvre.setpoint(self.supervisor.calibration_time(t))
@@ -458,7 +483,7 @@ class OnboardNode:
                                            self.mrac.n_params)]
         if name == "ARC_MASS":
             m = self.mass
-            flags = (1 if m.learning else 0)
+            flags = (1 if self.mass_learning else 0)
             return [mav.arc_mass_encode(t_ms, m.mass, m.variance, self.airframe.kn, self.thrust_applied,
                                         int(self.params["MASS_MODE"]), flags)]
         if name == "ARC_RATE_LOOP":
@@ -470,7 +495,7 @@ class OnboardNode:
         if name == "NAMED_VALUE_FLOAT":
             out = [mav.named_value_float_encode(t_ms, label.encode(), float(value))
                    for label, value in (("ARC_JXX", est[0]), ("ARC_JYY", est[1]), ("ARC_JZZ", est[2]))]
-            if self.mass.has_estimate:
+            if self.mass_learned:
                 out.append(mav.named_value_float_encode(t_ms, b"ARC_MASS", float(self.mass.mass)))
             return out
         if name == "BATTERY_STATUS":
@@ -502,12 +527,26 @@ class OnboardNode:
                 for out in self.param_server.handle(msg):
                     self._gcs_send(out)
             elif mtype in ("COMMAND_LONG", "COMMAND_INT"):
-                for out in self.commands.handle(msg, self.mav):
+                for out in self.commands.handle(msg):
                     self._gcs_send(out)
         for out in self.param_server.poll(10):
             self._gcs_send(out)
-        if self.supervisor.calibrating:
-            pass
+        self._calibration_ack()
+
+    def _calibration_ack(self) -> None:
+        """IN_PROGRESS acks with progress while the manoeuvre runs, then the final ACCEPTED (as PX4's autotune)."""
+        requester = getattr(self, "calibration_requester", None)
+        if requester is None or self.t < getattr(self, "_next_progress_t", 0.0):
+            return
+        self._next_progress_t = self.t + 1.0
+        done = not self.supervisor.calibrating
+        result = mavlink.MAV_RESULT_ACCEPTED if done else mavlink.MAV_RESULT_IN_PROGRESS
+        for out in self.commands.ack(mavlink.MAV_CMD_DO_AUTOTUNE_ENABLE, result, requester[0], requester[1],
+                                     progress=self.calibration_progress(),
+                                     reason="ARC: calibration done" if done else ""):
+            self._gcs_send(out)
+        if done:
+            self.calibration_requester = None
 
     # ================================================================= persistence
     def _save(self) -> None:
@@ -517,7 +556,7 @@ class OnboardNode:
         self.store.save({
             "params": dict(self.params),
             "inertia": list(self.mrac.estimate),
-            "mass": self.mass.mass if self.mass.has_estimate else None,
+            "mass": self.mass.mass if self.mass_learned else None,
             "mass_variance": self.mass.variance,
         })
 
@@ -597,6 +636,11 @@ class OnboardNode:
         finally:
             self._save()
             self.vehicle.close()
+
+
+def _mass_mode(value) -> MassMode:
+    """MASS_MODE: 0 general (eq. 6.7), 1 hover (eq. 6.9)."""
+    return MassMode.HOVER if int(value) == 1 else MassMode.GENERAL
 
 
 def _yaw(q) -> float:

@@ -28,11 +28,11 @@ def free_port(kind=socket.SOCK_STREAM) -> int:
         return s.getsockname()[1]
 
 
-def _truth_inertia(config):
-    v = config.vehicle
-    inertia = list(v.inertia)
-    if v.products is not None:
-        inertia += list(v.products)
+def _truth_inertia(config, n_params: int):
+    """The true inertia the estimate is compared with: diagonal, or all six (Jyz, Jxz, Jxy last)."""
+    inertia = list(config.inertia)
+    if n_params == 6:
+        inertia += list(config.products)
     return inertia
 
 
@@ -153,11 +153,11 @@ def run_scenario(name: str, vehicle: str | None = None, params: dict | None = No
         raise RuntimeError(f"simulator exited with code {sim.returncode}; see {workdir}/sim.log")
 
     truth_rows = [json.loads(line) for line in open(truth_log)] if os.path.exists(truth_log) else []
-    truth = _truth_inertia(config)
+    truth = _truth_inertia(config, int(all_params.get("ARC_PARAMS", 3)))
     summary = {
         "scenario": name,
         "description": scenario.description,
-        "vehicle": config.vehicle.name,
+        "vehicle": config.name,
         "sim_time_s": truth_rows[-1]["t"] if truth_rows else 0.0,
         "wall_time_s": wall,
         "transport": "mavlink-tcp",
