@@ -197,3 +197,17 @@ def validate(
         labels = ", ".join(f"{v} {label}" for v, label in defn.choices)
         return False, ParamErrorCode.VALUE_OUT_OF_RANGE, f"{name}: {int(value)} is not one of {labels}"
     return True, ParamErrorCode.NO_ERROR, ""
+
+
+def markdown_table(table: tuple[ParamDef, ...] = PARAMS) -> str:
+    """The parameter list as the README shows it (tests/test_readme.py keeps the two equal)."""
+    rows = ["| name | type | default | range | unit | description |", "|---|---|---|---|---|---|"]
+    for p in table:
+        choices = "; ".join(f"{v} {label}" for v, label in p.choices)
+        description = p.description + (f" ({choices})" if choices else "")
+        rows.append(f"| `{p.name}` | {p.type} | {p.default:g} | {p.min:g} .. {p.max:g} | {p.unit} | {description} |")
+    return "\n".join(rows) + "\n"
+
+
+if __name__ == "__main__":
+    print(markdown_table(), end="")
