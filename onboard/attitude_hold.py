@@ -155,6 +155,8 @@ class AltitudeHold:
         max_accel_down: float = 4.0,
         min_tilt_cosine: float = 0.5,
         g: float = STANDARD_GRAVITY,
+        k_i: float = 0.0,
+        integral_limit: float = 0.5,
     ):
         for name, v in (
             ("k_z", k_z), ("k_vz", k_vz), ("max_climb_rate", max_climb_rate),
@@ -179,8 +181,17 @@ class AltitudeHold:
         self.max_accel_down = float(max_accel_down)
         self.min_tilt_cosine = float(min_tilt_cosine)
         self.g = float(g)
+        # Integral of the climb-rate error, as a fraction of the feed-forward thrust: it absorbs a
+        # wrong mass (a fallback value, a payload not yet learnt); bounded to +-integral_limit.
+        self.k_i = float(k_i)
+        self.integral_limit = float(integral_limit)
+        self.integral = 0.0
         self.vz_sp = 0.0
         self.az_sp = 0.0
+
+    def reset(self) -> None:
+        """Forget the integral (on the ground, on arming)."""
+        self.integral = 0.0
 
     def update(
         self,
@@ -191,17 +202,24 @@ class AltitudeHold:
         tilt_cos: float,
         vz_ff: float = 0.0,
         az_ff: float = 0.0,
+        dt: float = 0.0,
     ) -> float:
         """Collective thrust [N] for NED down-position ``z`` [m], down-speed ``vz`` [m/s].
 
-        ``mass`` is the estimate m_hat [kg], ``tilt_cos`` = cos(roll) cos(pitch).
+        ``mass`` is the estimate m_hat [kg], ``tilt_cos`` = cos(roll) cos(pitch); ``dt`` [s] advances
+        the climb-rate integral (0: no integration):
+
+            T = m_hat (g - az_sp) (1 + I) / c,   I' = k_i (vz - vz_sp) / g
         """
         vz_sp = _clamp(self.k_z * (z_sp - z) + vz_ff, -self.max_climb_rate, self.max_descent_rate)
         az_sp = _clamp(self.k_vz * (vz_sp - vz) + az_ff, -self.max_accel_up, self.max_accel_down)
         self.vz_sp = vz_sp
         self.az_sp = az_sp
         c = tilt_cos if tilt_cos > self.min_tilt_cosine else self.min_tilt_cosine
-        thrust = mass * (self.g - az_sp) / c
+        if dt > 0.0 and self.k_i > 0.0:
+            lim = self.integral_limit
+            self.integral = _clamp(self.integral + self.k_i * (vz - vz_sp) / self.g * dt, -lim, lim)
+        thrust = mass * (self.g - az_sp) * (1.0 + self.integral) / c
         return _clamp(thrust, self.thrust_min, self.thrust_max)
 
 

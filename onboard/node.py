@@ -90,10 +90,8 @@ class OnboardNode:
                                        auto=config.auto, takeoff_altitude=config.takeoff_altitude)
 
         self.commands = CommandServer(system_id=config.system_id, component_id=1)
-        self.commands.register(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, core._cmd_arm)
-        self.commands.register(mavlink.MAV_CMD_NAV_TAKEOFF, core._cmd_takeoff)
-        self.commands.register(mavlink.MAV_CMD_NAV_LAND, core._cmd_land)
-        self.commands.register(mavlink.MAV_CMD_DO_AUTOTUNE_ENABLE, core._cmd_calibrate)
+        for command, handler in core.command_handlers().items():
+            self.commands.register(command, handler)
 
         self.vehicle = VehicleLink(config.vehicle_link)
         self.reader = hil_codec.FrameReader()

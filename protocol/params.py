@@ -124,12 +124,15 @@ PARAMS: tuple[ParamDef, ...] = (
     _real("ARC_ATT_P", 6.0, 0.0, 50.0, "1/s", "Attitude P gain (attitude error to rate setpoint)"),
     _real("ARC_ALT_P", 1.5, 0.0, 20.0, "1/s", "Altitude P gain (altitude error to climb-rate setpoint)"),
     _real("ARC_VZ_P", 3.0, 0.0, 50.0, "1/s", "Climb-rate P gain (climb-rate error to vertical acceleration)"),
+    _real("ARC_VZ_I", 0.5, 0.0, 20.0, "1/s^2", "Climb-rate integral gain (absorbs a wrong mass feed-forward)"),
     # Mass estimator (thesis ch. 6)
     _real("MASS_LAMBDA", 0.999, 0.9, 1.0, "", "Forgetting factor of the mass RLS"),
     _real("MASS_R", 1e-3, 1e-9, 1e6, "", "Measurement noise variance of the mass RLS"),
     _real("MASS_P0", 1.0, 1e-9, 1e6, "", "Initial covariance of the mass RLS"),
     _int("MASS_MODE", 0, 0, 1, "Mass estimator model", choices=((0, "general"), (1, "hover"))),
     _real("MASS_INIT", 1.0, 0.01, 100.0, "kg", "Initial (and fallback) vehicle mass"),
+    _real("MASS_KN", 0.0, 0.0, 1.0, "N/(rad/s)^2", "Thrust constant the mass estimator uses; 0: the airframe's (thesis sec. 6.3 case II)"),
+    _real("ARC_KN", 0.0, 0.0, 1.0, "N/(rad/s)^2", "Thrust constant override for allocation and mass (from kn calibration); 0: the airframe file's"),
     # Failsafe and identity
     _real("ARC_FS_LAND_S", 5.0, 0.0, 600.0, "s", "Land after the vehicle link has been lost this long"),
     _int("SYSID_THISMAV", 1, 1, 255, "MAVLink system id of this vehicle"),

@@ -67,7 +67,7 @@
         <description>The estimate failed the plausibility check.</description>
       </entry>
       <entry value="4" name="ARC_MASS_FLAG_FALLBACK">
-        <description>The fallback mass (MASS_INIT) is in use for thrust feed-forward.</description>
+        <description>The thrust feed-forward uses the fallback mass (the last plausible estimate, else the lift-off thrust over g, else MASS_INIT).</description>
       </entry>
       <entry value="8" name="ARC_MASS_FLAG_KN_CALIBRATION">
         <description>Thrust constant calibration is running.</description>
@@ -98,6 +98,39 @@
       </entry>
       <entry value="128" name="ARC_MONITOR_FLAG_VEHICLE_LINK_LOST">
         <description>No sensor data on the vehicle link.</description>
+      </entry>
+    </enum>
+    <enum name="MAV_CMD">
+      <description>ARC's own commands (COMMAND_LONG), ids 46100-46109.</description>
+      <entry value="46100" name="MAV_CMD_ARC_KN_CALIBRATE" hasLocation="false" isDestination="false">
+        <description>Calibrate the thrust constant kn in hover with a known mass (thesis eq. 6.13): kn = m g / mean(cos(phi) cos(theta) sum n_i^2). Answered IN_PROGRESS with progress, then ACCEPTED; the result is in ARC_MASS.kn_estimate and a STATUSTEXT.</description>
+        <param index="1" label="Mass" units="kg" minValue="0">Known vehicle mass (weighed).</param>
+        <param index="2" label="Duration" units="s" minValue="0">Averaging time; 0: 5 s.</param>
+        <param index="3" label="Apply" minValue="0" maxValue="1" increment="1">1: store the result in the parameter ARC_KN (used from then on).</param>
+        <param index="4">Empty</param>
+        <param index="5">Empty</param>
+        <param index="6">Empty</param>
+        <param index="7">Empty</param>
+      </entry>
+      <entry value="46101" name="MAV_CMD_ARC_RESET_ESTIMATES" hasLocation="false" isDestination="false">
+        <description>Forget learned estimates and start again from the initial values (ARC_J*_INIT, MASS_INIT).</description>
+        <param index="1" label="What" minValue="0" maxValue="7" increment="1">Bitmask: 1 inertia, 2 mass, 4 motor gains; 0: all.</param>
+        <param index="2">Empty</param>
+        <param index="3">Empty</param>
+        <param index="4">Empty</param>
+        <param index="5">Empty</param>
+        <param index="6">Empty</param>
+        <param index="7">Empty</param>
+      </entry>
+      <entry value="46102" name="MAV_CMD_ARC_SET_CONTROLLER" hasLocation="false" isDestination="false">
+        <description>Switch the rate controller (the parameter ARC_CTRL); refused while the rotors are saturated.</description>
+        <param index="1" label="Controller" minValue="0" maxValue="2" increment="1">ARC_CONTROLLER: 0 P baseline, 1 MRAC, 2 composite.</param>
+        <param index="2">Empty</param>
+        <param index="3">Empty</param>
+        <param index="4">Empty</param>
+        <param index="5">Empty</param>
+        <param index="6">Empty</param>
+        <param index="7">Empty</param>
       </entry>
     </enum>
   </enums>
