@@ -15,6 +15,7 @@ Per HIL_SENSOR:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 from onboard import flight
@@ -22,13 +23,19 @@ from onboard.allocation import Allocator
 from onboard.attitude_hold import AltitudeHold, AttitudeHold, quaternion_from_euler
 from onboard.baseline import ProportionalRateController
 from onboard.excitation import IN_FLIGHT, TEST_STAND
-from onboard.mass_estimator import MassEstimator, MassMode
+from onboard.mass_estimator import MassEstimator, MassMode, calibrate_kn
 from onboard.motor_gain import MotorGainEstimator
 from onboard.mrac import RateMRAC
 from protocol.dialect import mavlink
 
 G = 9.80665
 RPM_TO_RAD_S = 2.0 * math.pi / 60.0
+
+# The hover form of the mass estimator (eq. 6.9) assumes z_ddot = 0: it learns only while the
+# measured vertical acceleration is below this (m/s^2).
+HOVER_ACCEL_GATE = 0.1
+# A mass estimate that keeps moving for this long (s) is flagged as drifting (not a payload step).
+DRIFT_PERSISTENCE_S = 4.0
 
 # The fixed collective thrust on the test stand (thesis cases I-III), as a fraction of the
 # airframe's maximum: mid-range rotor speeds, far from both speed limits.
@@ -46,9 +53,8 @@ class OnboardCore:
         self.params = params
         self.outbox = []             # (severity, text) for STATUSTEXT, drained by the node
         self.n_rotors = len(airframe.rotors)
-        self.allocator = Allocator(airframe)
-        self.max_thrust = self.allocator.max_thrust
         self.load_permille = 0       # set by the node (it measures the loop)
+        self._set_kn(params["ARC_KN"])
 
         # Algorithms.
         p = self.params
@@ -65,13 +71,20 @@ class OnboardCore:
         self.attitude_hold = AttitudeHold(p["ARC_ATT_P"], max_rate=(4.0, 4.0, 2.0))
         # Thrust limits keep torque headroom at both ends (the allocator gives thrust priority).
         self.altitude_hold = AltitudeHold(p["ARC_ALT_P"], p["ARC_VZ_P"], thrust_min=0.05 * self.max_thrust,
-                                          thrust_max=0.85 * self.max_thrust)
+                                          thrust_max=0.85 * self.max_thrust, k_i=p["ARC_VZ_I"])
         mass0 = saved.get("mass") if saved and saved.get("mass") else p["MASS_INIT"]
-        self.mass = MassEstimator(airframe.kn, mode=_mass_mode(p["MASS_MODE"]), initial_mass=mass0,
+        self.mass = MassEstimator(self._mass_kn(), mode=_mass_mode(p["MASS_MODE"]), initial_mass=mass0,
                                   P0=p["MASS_P0"], R=p["MASS_R"], forgetting=p["MASS_LAMBDA"])
         self.mass_learned = bool(saved and saved.get("mass"))
         self.mass_learning = False
-        self.mass_fallback = mass0
+        self.mass_fallback = mass0       # what the feed-forward uses when the estimate is implausible
+        self.mass_plausible = True       # until a check of a learnt estimate says otherwise
+        self.mass_problem = None
+        self._mass_check_countdown = 0
+        self._drift_since = None
+        self.liftoff_mass = None         # lift-off thrust / g: a mass measurement independent of kn errors
+        self.kn_calibration = None       # running kn calibration (eq. 6.13), see _cmd_kn_calibrate
+        self.kn_estimate = None
         self.motor_gain = MotorGainEstimator(self.n_rotors, airframe.max_speed)
         self.supervisor = flight.FlightSupervisor(test_stand=test_stand)
         self.manoeuvre = TEST_STAND if test_stand else IN_FLIGHT
@@ -104,8 +117,20 @@ class OnboardCore:
         self.auto_stage = 0 if auto else -1
         self.saturated = False
         self.spool = 0.0
+        self.thrust_applied = 0.0
 
     # ================================================================= parameters
+    def _set_kn(self, kn_override: float) -> None:
+        """The thrust constant of allocation: ARC_KN when set (kn calibration), else the airframe's."""
+        kn = kn_override if kn_override > 0.0 else self.airframe.kn
+        self.kn = kn
+        self.allocator = Allocator(dataclasses.replace(self.airframe, kn=kn))
+        self.max_thrust = self.allocator.max_thrust
+
+    def _mass_kn(self) -> float:
+        """The thrust constant of the mass estimator: MASS_KN when set (thesis 6.3 case II), else allocation's."""
+        return self.params["MASS_KN"] if self.params["MASS_KN"] > 0.0 else self.kn
+
     def apply_param(self, name: str, value: float) -> None:
         """Push an accepted parameter value into the algorithms (the one place that does)."""
         p = self.params
@@ -130,8 +155,81 @@ class OnboardCore:
             self.mass.rls.R = float(value)
         elif name == "MASS_MODE":
             self.mass.mode = _mass_mode(value)
+        elif name == "ARC_VZ_I":
+            self.altitude_hold.k_i = float(value)
+        elif name == "ARC_KN":
+            self._set_kn(float(value))
+            self.altitude_hold.thrust_min = 0.05 * self.max_thrust
+            self.altitude_hold.thrust_max = 0.85 * self.max_thrust
+            self.mass.kn = self._mass_kn()
+        elif name == "MASS_KN":
+            self.mass.kn = self._mass_kn()
 
     # ================================================================= commands
+    def command_handlers(self) -> dict:
+        """MAV_CMD -> handler(params7, msg) -> (MAV_RESULT, progress, reason), for the command server."""
+        return {
+            mavlink.MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm,
+            mavlink.MAV_CMD_NAV_TAKEOFF: self._cmd_takeoff,
+            mavlink.MAV_CMD_NAV_LAND: self._cmd_land,
+            mavlink.MAV_CMD_DO_AUTOTUNE_ENABLE: self._cmd_calibrate,
+            mavlink.MAV_CMD_ARC_KN_CALIBRATE: self._cmd_kn_calibrate,
+            mavlink.MAV_CMD_ARC_RESET_ESTIMATES: self._cmd_reset_estimates,
+            mavlink.MAV_CMD_ARC_SET_CONTROLLER: self._cmd_set_controller,
+        }
+
+    def _cmd_kn_calibrate(self, params, msg):
+        mass, duration, apply = params[0], params[1], params[2]
+        if not (math.isfinite(mass) and 0.0 < mass <= 100.0):
+            return mavlink.MAV_RESULT_DENIED, None, f"kn calibration: mass must be within 0..100 kg, got {mass}"
+        if self.supervisor.mode != flight.HOVER or self.supervisor.calibrating:
+            return mavlink.MAV_RESULT_DENIED, None, "kn calibration refused: needs a steady hover"
+        duration = duration if math.isfinite(duration) and duration > 0.0 else 5.0
+        self.kn_calibration = {"mass": mass, "end": self.t + min(duration, 60.0), "apply": apply >= 0.5,
+                               "sum": 0.0, "count": 0}
+        return mavlink.MAV_RESULT_ACCEPTED, None, f"ARC: kn calibration started ({mass:.3f} kg)"
+
+    def _kn_calibration_step(self, speeds) -> None:
+        cal = self.kn_calibration
+        qw, qx, qy, qz = self.quat
+        tilt = 1.0 - 2.0 * (qx * qx + qy * qy)
+        cal["sum"] += tilt * sum(n * n for n in speeds)
+        cal["count"] += 1
+        if self.t < cal["end"]:
+            return
+        self.kn_calibration = None
+        if cal["count"] == 0 or cal["sum"] <= 0.0:
+            self.statustext(mavlink.MAV_SEVERITY_WARNING, "ARC: kn calibration failed: no rotor speeds")
+            return
+        kn = calibrate_kn([(cal["sum"] / cal["count"], 1.0)], cal["mass"], G)
+        self.kn_estimate = kn
+        self.statustext(mavlink.MAV_SEVERITY_INFO, f"ARC: kn = {kn:.4g} N/(rad/s)^2 (eq. 6.13)")
+        if cal["apply"]:
+            self.apply_param("ARC_KN", kn)  # params is the parameter server's table: it persists
+
+    def _cmd_reset_estimates(self, params, msg):
+        what = int(params[0]) if math.isfinite(params[0]) else 0
+        what = what or 7
+        p = self.params
+        if what & 1:
+            self.mrac.set_estimate([p["ARC_JXX_INIT"], p["ARC_JYY_INIT"], p["ARC_JZZ_INIT"]])
+        if what & 2:
+            self.mass.reset(p["MASS_INIT"], p["MASS_P0"])
+            self.mass_learned = False
+            self.mass_fallback = p["MASS_INIT"]
+        if what & 4:
+            self.motor_gain.reset()
+        return mavlink.MAV_RESULT_ACCEPTED, None, "ARC: estimates reset"
+
+    def _cmd_set_controller(self, params, msg):
+        value = params[0]
+        if not (math.isfinite(value) and value in (0.0, 1.0, 2.0)):
+            return mavlink.MAV_RESULT_DENIED, None, f"controller must be 0, 1 or 2, got {value}"
+        if self.saturated:
+            return mavlink.MAV_RESULT_TEMPORARILY_REJECTED, None, "controller switch refused: rotors saturated"
+        self.apply_param("ARC_CTRL", int(value))
+        return mavlink.MAV_RESULT_ACCEPTED, None, ""
+
     def _cmd_arm(self, params, msg):
         verdict = self.supervisor.arm(params[0] >= 0.5, on_ground=not self.airborne)
         if verdict.accepted and self.supervisor.mode == flight.IDLE:
@@ -207,6 +305,7 @@ class OnboardCore:
             rate_des = (0.0, 0.0, 0.0)
             thrust = 0.0
             self.yaw_sp = None
+            self.altitude_hold.reset()
         else:
             if self.yaw_sp is None:
                 self.yaw_sp = _yaw(self.quat)
@@ -223,14 +322,20 @@ class OnboardCore:
                     self.yaw_sp += rate * dt
             q_sp = quaternion_from_euler(roll_off, pitch_off, self.yaw_sp)
             rate_des = self.attitude_hold.update(self.quat, q_sp, ff)
+            on_ground = not self.airborne
             thrust = self.altitude_hold.update(-sup.altitude_sp, -self.altitude, -self.climb_rate,
-                                               self.mass_for_control(), tilt_cos)
-            if sup.mode == flight.TAKEOFF and not self.airborne and not self.mass_learned:
+                                               self.mass_for_control(), tilt_cos, dt=0.0 if on_ground else dt)
+            if sup.mode == flight.TAKEOFF and on_ground and not self.mass_learned:
                 # The mass is not known on the ground: spool up gently until lift-off, then the
                 # mass estimate (learning from the first airborne sample) takes over.
                 self.spool = min(self.spool + 0.25 * self.max_thrust * dt, self.altitude_hold.thrust_max)
                 thrust = self.spool
-            else:
+            elif self.spool > 0.0:
+                # Lift-off: the thrust that just lifted the vehicle measures its weight, independent
+                # of the mass estimator (and of a wrong kn in it): the fallback until an estimate is plausible.
+                self.liftoff_mass = self.spool * max(tilt_cos, 0.5) / G
+                if not self.mass_learned or not self.mass_plausible:
+                    self.mass_fallback = self.liftoff_mass
                 self.spool = 0.0
             if sup.mode == flight.LANDING and self.altitude < 0.08 and self.climb_rate > -0.05:
                 thrust = min(thrust, 0.3 * self.max_thrust)
@@ -273,20 +378,56 @@ class OnboardCore:
         if speeds_meas is None:  # no ESC telemetry: the commanded speeds through the motor model (7.2.1)
             gains = self.motor_gain.gains
             speeds_meas = [m * k for m, k in zip(self.motor_gain.model, gains)]
-        thrust_applied = self.airframe.kn * sum(n * n for n in speeds_meas)
-        self.thrust_applied = thrust_applied
-        self.mass_learning = self.mass.update_thrust(thrust_applied, self.quat, self.accel,
-                                                     airborne=self.airborne and armed)
+        sum_sq = 0.0
+        for n in speeds_meas:
+            sum_sq += n * n
+        self.thrust_applied = self.kn * sum_sq
+        learn = self.airborne and armed
+        if learn and self.mass.mode is MassMode.HOVER:
+            learn = abs(_vertical_accel(self.quat, self.accel)) < HOVER_ACCEL_GATE
+        self.mass_learning = self.mass.update_thrust(self.mass.kn * sum_sq, self.quat, self.accel, airborne=learn)
         if self.mass_learning:
             self.mass_learned = True
+            self._mass_check_countdown -= 1
+            if self._mass_check_countdown <= 0:  # the first learnt sample, then every 20
+                self._mass_check_countdown = 20
+                self._check_mass()
+        if self.kn_calibration is not None:
+            self._kn_calibration_step(speeds_meas)
 
+
+    def _check_mass(self) -> None:
+        """Plausibility monitor (ch. 6, case II): flag an estimate outside the airframe's physical
+        bounds or still drifting, say so once, and keep the feed-forward on the last plausible mass."""
+        problem = self.mass.check_plausibility(self.mass.kn * self.n_rotors * self.airframe.max_speed ** 2)
+        if problem is not None and "drifting" in problem:
+            # A payload change moves the estimate for a few seconds too: only a drift that goes on
+            # (thesis sec. 6.3 case II) is implausible.
+            if self._drift_since is None:
+                self._drift_since = self.t
+            if self.t - self._drift_since < DRIFT_PERSISTENCE_S:
+                problem = None
+        else:
+            self._drift_since = None
+        if problem is None:
+            self.mass_fallback = self.mass.mass
+            if self.mass_problem is not None:
+                self.statustext(mavlink.MAV_SEVERITY_NOTICE, f"ARC: mass estimate plausible again: {self.mass.mass:.3f} kg")
+        elif self.mass_plausible or problem.split(" ")[0] != (self.mass_problem or "").split(" ")[0]:
+            if self.liftoff_mass is not None and self.mass_fallback == self.params["MASS_INIT"]:
+                self.mass_fallback = self.liftoff_mass
+            self.statustext(mavlink.MAV_SEVERITY_WARNING,
+                            f"ARC: mass implausible ({problem}); feed-forward on {self.mass_fallback:.3f} kg")
+        self.mass_plausible = problem is None
+        self.mass_problem = problem
 
     def mass_for_control(self) -> float:
-        """The mass the thrust feed-forward uses: the estimate while plausible, else the last plausible one."""
-        if not self.mass_learned:
-            return self.mass_fallback
-        if self.mass.is_plausible(self.max_thrust):
-            self.mass_fallback = self.mass.mass
+        """The mass the thrust feed-forward uses (fig. 6.1): the estimate while plausible, else the
+        fallback: the last plausible estimate, else the lift-off thrust over g, else MASS_INIT."""
+        if self.mass_learned and self.mass_plausible:
+            mass = self.mass.mass
+            if 0.0 < mass < math.inf:
+                return mass
         return self.mass_fallback
 
     def _calibration_rates(self, t):
@@ -397,14 +538,16 @@ class OnboardCore:
                                            self.mrac.n_params)]
         if name == "ARC_MASS":
             m = self.mass
-            flags = (1 if self.mass_learning else 0)
-            return [mav.arc_mass_encode(t_ms, m.mass, m.variance, self.airframe.kn, self.thrust_applied,
+            flags = ((1 if self.mass_learning else 0) | (0 if self.mass_plausible or not self.mass_learned else 2)
+                     | (4 if self.mass_for_control() != m.mass else 0) | (8 if self.kn_calibration else 0))
+            kn = self.kn_estimate if self.kn_estimate is not None else m.kn
+            return [mav.arc_mass_encode(t_ms, _finite(m.mass), _finite(m.variance), kn, self.thrust_applied,
                                         int(self.params["MASS_MODE"]), flags)]
         if name == "ARC_RATE_LOOP":
             return [mav.arc_rate_loop_encode(t_ms, list(self.rate_des), list(self.mrac.model_rate), list(self.gyro),
                                              list(self.torque), self.thrust)]
         if name == "ARC_MONITOR":
-            flags = 32 if self.saturated else 0
+            flags = (32 if self.saturated else 0) | (0 if self.mass_plausible or not self.mass_learned else 8)
             return [mav.arc_monitor_encode(t_ms, flags, 0.0, 0.0, 0.0, 0)]
         if name == "NAMED_VALUE_FLOAT":
             out = [mav.named_value_float_encode(t_ms, label.encode(), float(value))
@@ -434,6 +577,21 @@ def _euler(q):
     pitch = math.asin(sinp)
     yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     return roll, pitch, yaw
+
+
+def _vertical_accel(q, f) -> float:
+    """Upward acceleration (m/s^2) from the accelerometer's specific force f (body FRD) and the
+    attitude q (body to NED): a_up = -(R f)_z - g."""
+    qw, qx, qy, qz = q
+    r31 = 2.0 * (qx * qz - qw * qy)
+    r32 = 2.0 * (qy * qz + qw * qx)
+    r33 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    return -(r31 * f[0] + r32 * f[1] + r33 * f[2]) - G
+
+
+def _finite(value: float) -> float:
+    """Telemetry never carries inf/NaN: a degenerate estimate is sent as 0 (its flags say why)."""
+    return value if math.isfinite(value) else 0.0
 
 
 def _fmt(values) -> str:

@@ -126,7 +126,7 @@ PARAMS: tuple[ParamDef, ...] = (
     _real("ARC_VZ_P", 3.0, 0.0, 50.0, "1/s", "Climb-rate P gain (climb-rate error to vertical acceleration)"),
     _real("ARC_VZ_I", 0.5, 0.0, 20.0, "1/s^2", "Climb-rate integral gain (absorbs a wrong mass feed-forward)"),
     # Mass estimator (thesis ch. 6)
-    _real("MASS_LAMBDA", 0.999, 0.9, 1.0, "", "Forgetting factor of the mass RLS"),
+    _real("MASS_LAMBDA", 0.998, 0.9, 1.0, "", "Forgetting factor of the mass RLS, per sample (0.998: 0.5 s memory at 1 kHz)"),
     _real("MASS_R", 1e-3, 1e-9, 1e6, "", "Measurement noise variance of the mass RLS"),
     _real("MASS_P0", 1.0, 1e-9, 1e6, "", "Initial covariance of the mass RLS"),
     _int("MASS_MODE", 0, 0, 1, "Mass estimator model", choices=((0, "general"), (1, "hover"))),

@@ -40,6 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-motor-dynamics", action="store_true", help="rotors reach the commanded speed at once (thesis case I)")
     ap.add_argument("--gyro-noise", type=float, default=None, help="override the vehicle file's gyro noise, rad/s 1-sigma")
     ap.add_argument("--gyro-quantization", type=float, default=None, help="override gyro quantisation step, rad/s")
+    ap.add_argument("--accel-noise", type=float, default=None, help="override accelerometer noise, m/s^2 1-sigma")
     ap.add_argument("--state-hz", type=float, default=250.0, help="HIL_STATE_QUATERNION rate (default 250)")
     ap.add_argument("--esc-hz", type=float, default=250.0, help="ESC_STATUS rate (default 250)")
     ap.add_argument("--truth-log", default=None, help="write the true state as JSON lines here (50 Hz)")
@@ -59,7 +60,7 @@ def main(argv=None) -> int:
         return 2
     vehicle = Vehicle(config, seed=args.seed, rotational_only=args.test_stand,
                       motor_dynamics=not args.no_motor_dynamics, gyro_noise=args.gyro_noise,
-                      gyro_quantization=args.gyro_quantization)
+                      gyro_quantization=args.gyro_quantization, accel_noise=args.accel_noise)
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     try:
         server = SimServer(vehicle, args.link, rate_hz=args.rate, lockstep=not args.realtime,

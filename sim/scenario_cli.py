@@ -68,6 +68,15 @@ def main(argv=None) -> int:
     print(f"  time to 5 %       {_fmt(public['time_to_5pct_s'], ' s')}")
     print(f"  tracking rms      {_fmt(public['tracking_rms'], ' rad/s')}")
     print(f"  diverged          {public['diverged']}")
+    if "mass_true" in public:
+        t1 = public["mass_time_to_1pct_s"]
+        print(f"  mass              {public['mass_estimate']:.4g} kg (true {public['mass_true']:.4g} kg, "
+              f"{public['mass_error_pct']:+.2f} %), within 1 % "
+              f"{'never' if t1 is None else f'{t1:.2f} s'} after lift-off"
+              f"{', FLAGGED implausible' if public['mass_flagged'] else ''}")
+    if "payload_reconverge_s" in public:
+        print(f"  payload events    back within 1 % after {_fmt(public['payload_reconverge_s'], ' s')}, "
+              f"altitude error {_fmt(public['payload_altitude_error_m'], ' m')}")
     return 0
 
 

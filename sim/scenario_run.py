@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from sim.cli import resolve_vehicle
-from sim.scenarios import SCENARIOS, Scenario, inertia_summary
+from sim.scenarios import SCENARIOS, Scenario, inertia_summary, mass_summary
 from sim.vehicle_file import load_vehicle
 
 
@@ -48,6 +48,8 @@ def sim_command(scenario: Scenario, vehicle_path: str, port: int, truth_log: str
         cmd += ["--gyro-noise", str(scenario.gyro_noise)]
     if scenario.gyro_quantization is not None:
         cmd += ["--gyro-quantization", str(scenario.gyro_quantization)]
+    if scenario.accel_noise is not None:
+        cmd += ["--accel-noise", str(scenario.accel_noise)]
     return cmd
 
 
@@ -102,6 +104,8 @@ def run_scenario(name: str, vehicle: str | None = None, params: dict | None = No
 
     workdir = keep_dir or tempfile.mkdtemp(prefix=f"arc-{name}-")
     Path(workdir).mkdir(parents=True, exist_ok=True)
+    if scenario.payload:
+        vehicle_path = with_payload(vehicle_path, config, scenario, workdir)
     truth_log = os.path.join(workdir, "truth.jsonl")
     state_dir = os.path.join(workdir, "state")
     port = free_port()
@@ -166,6 +170,8 @@ def run_scenario(name: str, vehicle: str | None = None, params: dict | None = No
     }
     estimates = [h[: len(truth)] for h in telemetry.inertia]
     summary.update(inertia_summary(truth, telemetry.inertia_t, estimates, telemetry.rate_errors))
+    events = [e["time"] for e in scenario.payload]
+    summary.update(mass_summary(telemetry.mass_t, telemetry.mass, truth_rows, events))
     if truth_rows and not scenario.test_stand:
         worst_tilt = max(_tilt_deg(row["q"]) for row in truth_rows)
         summary["max_tilt_deg"] = worst_tilt
@@ -177,6 +183,18 @@ def run_scenario(name: str, vehicle: str | None = None, params: dict | None = No
     summary["_telemetry"] = telemetry
     summary["_truth_rows"] = truth_rows
     return summary
+
+
+def with_payload(vehicle_path, config, scenario: Scenario, workdir: str) -> str:
+    """A copy of the vehicle file with the scenario's payload events appended as [[payload]] tables."""
+    text = Path(vehicle_path).read_text()
+    mass = scenario.payload_fraction * config.mass
+    for event in scenario.payload:
+        text += (f'\n[[payload]]\ntime = {event["time"]!r}\naction = "{event["action"]}"\n'
+                 f'mass = {event.get("mass", mass)!r}\n')
+    out = Path(workdir) / f"{Path(vehicle_path).stem}_payload.toml"
+    out.write_text(text)
+    return str(out)
 
 
 def _tilt_deg(q) -> float:

@@ -22,6 +22,9 @@ class Scenario:
     motor_dynamics: bool = True
     gyro_noise: float | None = None  # rad/s 1-sigma, None: the vehicle file's
     gyro_quantization: float | None = None
+    accel_noise: float | None = None  # m/s^2 1-sigma, None: the vehicle file's
+    payload: tuple = ()             # ({"time", "action", "mass", ...}, ...) added to the vehicle file
+    payload_fraction: float = 0.0   # pick up this fraction of the vehicle's mass at payload[0]["time"]
     rate_hz: float = 1000.0
     params: dict = field(default_factory=dict)
     thesis: str = ""                # what the thesis reports for the same case
@@ -44,6 +47,21 @@ SCENARIOS = {
         "case3", "thesis sec. 5.3.3: plus gyro noise (0.02 rad/s 1-sigma per sample)",
         test_stand=True, motor_dynamics=True, gyro_noise=0.02, params=dict(_THESIS_GAINS),
         thesis="fig. 5.8: converge, then drift slightly once the axes are no longer excited"),
+    "mass-hover": Scenario(
+        "mass-hover", "thesis sec. 6.3 case I: mass RLS, hover form, m = 0.298 kg from 1 kg, P0 = 1, R = 1e-3",
+        duration=20.0, gyro_noise=0.005, accel_noise=0.03,
+        params={"MASS_INIT": 1.0, "MASS_P0": 1.0, "MASS_R": 1e-3, "MASS_MODE": 1},
+        thesis="fig. 6.2: converges instantly in simulation; fig. 6.4: 0.295 kg (0.294 weighed) in about 2 s in flight"),
+    "mass-kn-wrong": Scenario(
+        "mass-kn-wrong", "thesis sec. 6.3 case II: the mass estimator's kn wrong by six orders of magnitude",
+        duration=20.0, gyro_noise=0.005, accel_noise=0.03,
+        params={"MASS_INIT": 1.0, "MASS_P0": 1.0, "MASS_R": 1e-3, "MASS_MODE": 1, "MASS_KN": 8.3929e-12},
+        thesis="fig. 6.2 (green): the estimate drifts away; here it is flagged and the feed-forward falls back"),
+    "payload": Scenario(
+        "payload", "hover, pick up 50 % of the vehicle's mass at 20 s, drop it at 40 s (thesis fig. 7.2/7.3)",
+        duration=60.0, gyro_noise=0.005, accel_noise=0.03,
+        payload=({"time": 20.0, "action": "pickup"}, {"time": 40.0, "action": "drop"}), payload_fraction=0.5,
+        thesis="sec. 7.2.2 / fig. 7.3 (Mellinger et al.): RLS with a forgetting factor follows payload changes"),
     "hover": Scenario(
         "hover", "take off to 1.5 m, calibrate each axis in turn, hover (whatever vehicle file is given)",
         duration=40.0,
@@ -106,3 +124,55 @@ def inertia_summary(truth, times, history, rate_errors, diverge_rate=2.0):
         "tracking_max": worst,
         "diverged": bool(diverged),
     }
+
+
+def mass_summary(mass_t, mass_rows, truth_rows, events, altitude_sp=1.5):
+    """The mass part of the scenario JSON.
+
+    mass_t, mass_rows: ARC_MASS telemetry (time, (mass, variance, flags)); truth_rows: the
+    simulator's truth log (t, mass, pos...); events: payload event times (s).
+    """
+    if not mass_rows or not truth_rows:
+        return {}
+    flags = [row[2] for row in mass_rows]
+    estimates = [row[0] for row in mass_rows]
+    truth_final = truth_rows[-1]["mass"]
+    learning_start = next((t for t, f in zip(mass_t, flags) if f & 1), None)
+
+    def truth_at(t):
+        value = truth_rows[0]["mass"]
+        for row in truth_rows:
+            if row["t"] > t:
+                break
+            value = row["mass"]
+        return value
+
+    # time to 1 %: from the start of learning (lift-off) until the estimate stays within 1 % of the
+    # truth of that phase (up to the first payload event, or the end)
+    phase_end = events[0] if events else float("inf")
+    phase = [(t, m) for t, m in zip(mass_t, estimates) if t < phase_end]
+    first_truth = truth_at(learning_start or 0.0)
+    t1 = time_to_within([t for t, _ in phase], [m for _, m in phase], first_truth, 1.0)
+    out = {
+        "mass_true": truth_final,
+        "mass_estimate": estimates[-1],
+        "mass_error_pct": 100.0 * (estimates[-1] - truth_final) / truth_final,
+        "mass_learning_start_s": learning_start,
+        "mass_time_to_1pct_s": None if t1 is None or learning_start is None else t1 - learning_start,
+        "mass_flagged": any(f & 2 for f in flags),
+        "mass_fallback_used": any(f & 4 for f in flags),
+        "mass_finite": all(math.isfinite(m) for m in estimates),
+    }
+    if events:
+        reconverge, alt_err = [], []
+        bounds = list(events) + [float("inf")]
+        for k, start in enumerate(events):
+            window = [(t, m) for t, m in zip(mass_t, estimates) if start <= t < bounds[k + 1]]
+            new_truth = truth_at(start + 0.01)
+            tk = time_to_within([t for t, _ in window], [m for _, m in window], new_truth, 1.0)
+            reconverge.append(None if tk is None else tk - start)
+            alts = [-row["pos"][2] for row in truth_rows if start <= row["t"] < min(start + 5.0, bounds[k + 1])]
+            alt_err.append(max((abs(a - altitude_sp) for a in alts), default=None))
+        out["payload_reconverge_s"] = reconverge
+        out["payload_altitude_error_m"] = alt_err
+    return out

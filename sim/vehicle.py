@@ -60,6 +60,7 @@ class Vehicle:
     motor_dynamics  False: ideal actuator n = n_cmd (thesis case I; the gain is ignored as well)
     gyro_noise      overrides sensors.gyro_noise (rad/s, 1-sigma per sample) when not None
     gyro_quantization overrides sensors.gyro_quantization (rad/s step) when not None
+    accel_noise     overrides sensors.accel_noise (m/s^2, 1-sigma per sample) when not None
     propeller_gyro  include the propeller gyroscopic torque eq. 3.4 (needs airframe.rotor_inertia > 0)
     position, quaternion, rates, velocity   initial state (NED m, (w,x,y,z), rad/s body, m/s NED)
     hovering        start with every rotor spinning at the hover speed (see hover_controls)
@@ -68,6 +69,7 @@ class Vehicle:
     def __init__(self, config: VehicleConfig | str | Path, *, seed: int = 0,
                  rotational_only: bool = False, motor_dynamics: bool = True,
                  gyro_noise: float | None = None, gyro_quantization: float | None = None,
+                 accel_noise: float | None = None,
                  propeller_gyro: bool = False,
                  position=(0.0, 0.0, 0.0), velocity=(0.0, 0.0, 0.0),
                  quaternion=(1.0, 0.0, 0.0, 0.0), rates=(0.0, 0.0, 0.0), hovering: bool = False):
@@ -99,7 +101,7 @@ class Vehicle:
         self._sensors = Sensors(seed=seed, gyro_noise=sc.gyro_noise if gyro_noise is None else gyro_noise,
                                 gyro_bias=sc.gyro_bias,
                                 gyro_quantization=sc.gyro_quantization if gyro_quantization is None else gyro_quantization,
-                                accel_noise=sc.accel_noise, accel_bias=sc.accel_bias,
+                                accel_noise=sc.accel_noise if accel_noise is None else accel_noise, accel_bias=sc.accel_bias,
                                 mag_noise=sc.mag_noise, mag_field=sc.mag_field,
                                 baro_noise=sc.baro_noise, home_altitude=sc.home_altitude)
         bc = config.battery
