@@ -331,9 +331,10 @@ class OnboardCore:
                 self.spool = min(self.spool + 0.25 * self.max_thrust * dt, self.altitude_hold.thrust_max)
                 thrust = self.spool
             elif self.spool > 0.0:
-                # Lift-off: the thrust that just lifted the vehicle measures its weight, independent
+                # Lift-off: Newton on the thrust the rotors deliver (allocation's kn, measured speeds)
+                # and the accelerometer's specific force, m = T / -f_z, measures the mass independently
                 # of the mass estimator (and of a wrong kn in it): the fallback until an estimate is plausible.
-                self.liftoff_mass = self.spool * max(tilt_cos, 0.5) / G
+                self.liftoff_mass = self.thrust_applied / max(-self.accel[2], 1.0)
                 if not self.mass_learned or not self.mass_plausible:
                     self.mass_fallback = self.liftoff_mass
                 self.spool = 0.0
