@@ -540,7 +540,7 @@ class OnboardCore:
         if name == "ARC_MASS":
             m = self.mass
             flags = ((1 if self.mass_learning else 0) | (0 if self.mass_plausible or not self.mass_learned else 2)
-                     | (4 if self.mass_for_control() != m.mass else 0) | (8 if self.kn_calibration else 0))
+                     | (4 if self.mass_learned and self.mass_for_control() != m.mass else 0) | (8 if self.kn_calibration else 0))
             kn = self.kn_estimate if self.kn_estimate is not None else m.kn
             return [mav.arc_mass_encode(t_ms, _finite(m.mass), _finite(m.variance), kn, self.thrust_applied,
                                         int(self.params["MASS_MODE"]), flags)]

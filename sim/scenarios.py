@@ -137,7 +137,9 @@ def mass_summary(mass_t, mass_rows, truth_rows, events, altitude_sp=1.5):
     flags = [row[2] for row in mass_rows]
     estimates = [row[0] for row in mass_rows]
     truth_final = truth_rows[-1]["mass"]
-    learning_start = next((t for t, f in zip(mass_t, flags) if f & 1), None)
+    # learning starts at the first sample that is learning or has left the initial value
+    learning_start = next((t for t, f, m in zip(mass_t, flags, estimates)
+                           if f & 1 or abs(m - estimates[0]) > 1e-6 * abs(estimates[0])), None)
 
     def truth_at(t):
         value = truth_rows[0]["mass"]
@@ -158,7 +160,7 @@ def mass_summary(mass_t, mass_rows, truth_rows, events, altitude_sp=1.5):
         "mass_estimate": estimates[-1],
         "mass_error_pct": 100.0 * (estimates[-1] - truth_final) / truth_final,
         "mass_learning_start_s": learning_start,
-        "mass_time_to_1pct_s": None if t1 is None or learning_start is None else t1 - learning_start,
+        "mass_time_to_1pct_s": None if t1 is None or learning_start is None else max(0.0, t1 - learning_start),
         "mass_flagged": any(f & 2 for f in flags),
         "mass_fallback_used": any(f & 4 for f in flags),
         "mass_finite": all(math.isfinite(m) for m in estimates),
