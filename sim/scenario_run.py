@@ -197,6 +197,75 @@ def with_payload(vehicle_path, config, scenario: Scenario, workdir: str) -> str:
     return str(out)
 
 
+class LiveRun:
+    """The simulator and the onboard as processes, with this process on the GCS link: for tests and
+    tools that talk to a live vehicle (``with LiveRun() as run: run.gcs.mav.send(...)``).
+
+    ``realtime`` False runs lockstep (as fast as the two processes go); ``auto`` flies the
+    --auto sequence; ``onboard_args`` are added to arc-onboard's command line.
+    """
+
+    def __init__(self, vehicle: str = "hummingbird", *, params: dict | None = None, auto: bool = False,
+                 realtime: bool = False, test_stand: bool = False, onboard_args=(), sim_args=(),
+                 workdir: str | None = None):
+        from protocol.links import open_link
+
+        self.workdir = workdir or tempfile.mkdtemp(prefix="arc-live-")
+        self.vehicle_path = str(resolve_vehicle(vehicle))
+        port = free_port()
+        self.gcs = open_link("udpin:127.0.0.1:0", 255, 190)
+        self.gcs_port = self.gcs.port.getsockname()[1]
+        self.state_dir = os.path.join(self.workdir, "state")
+        sim_cmd = [sys.executable, "-m", "sim.cli", "--vehicle", self.vehicle_path,
+                   "--link", f"tcpin:127.0.0.1:{port}", *sim_args]
+        if realtime:
+            sim_cmd.append("--realtime")
+        if test_stand:
+            sim_cmd.append("--test-stand")
+        onboard_cmd = [sys.executable, "-m", "onboard.cli", "--vehicle-link", f"tcp:127.0.0.1:{port}",
+                       "--gcs", f"udpout:127.0.0.1:{self.gcs_port}", "--airframe", self.vehicle_path,
+                       "--state-dir", self.state_dir, *onboard_args]
+        if auto:
+            onboard_cmd.append("--auto")
+        if test_stand:
+            onboard_cmd.append("--test-stand")
+        for name, value in (params or {}).items():
+            onboard_cmd += ["--param", f"{name}={value}"]
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self._logs = [open(os.path.join(self.workdir, f"{k}.log"), "w") for k in ("sim", "onboard")]
+        self.sim = subprocess.Popen(sim_cmd, stdout=self._logs[0], stderr=subprocess.STDOUT, env=env)
+        self.onboard = subprocess.Popen(onboard_cmd, stdout=self._logs[1], stderr=subprocess.STDOUT, env=env)
+
+    def wait_for(self, predicate, timeout: float = 30.0, types=None):
+        """Read GCS messages until ``predicate(msg)`` is true; returns that message (None on timeout)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            msg = self.gcs.recv_match(type=types, blocking=True, timeout=0.1)
+            if msg is not None and predicate(msg):
+                return msg
+        return None
+
+    def stop(self) -> None:
+        for proc in (self.onboard, self.sim):
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+        for proc in (self.onboard, self.sim):
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        for handle in self._logs:
+            handle.close()
+        self.gcs.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
+
+
 def _tilt_deg(q) -> float:
     w, x, y, z = q
     r33 = 1.0 - 2.0 * (x * x + y * y)
