@@ -34,8 +34,11 @@ __all__ = [
     "FrameReader",
     "decode_hil_actuator_controls",
     "decode_hil_sensor",
+    "encode_battery_status",
+    "encode_esc_status",
     "encode_hil_actuator_controls",
     "encode_hil_sensor",
+    "encode_hil_state_quaternion",
     "message_table",
     "pack_frame",
     "parse_slow",
@@ -50,12 +53,29 @@ HIL_ACTUATOR_CONTROLS_ID = 93
 HIL_ACTUATOR_CONTROLS_CRC_EXTRA = 47
 HIL_SENSOR_ID = 107
 HIL_SENSOR_CRC_EXTRA = 108
+# The simulator's low-rate messages (250 Hz state and rotor speeds, 10 Hz battery): packed here
+# too, since pymavlink's generic pack costs 12-23 us each (tests check every byte against it).
+HIL_STATE_QUATERNION_ID = 115
+HIL_STATE_QUATERNION_CRC_EXTRA = 4
+ESC_STATUS_ID = 291
+ESC_STATUS_CRC_EXTRA = 10
+BATTERY_STATUS_ID = 147
+BATTERY_STATUS_CRC_EXTRA = 154
 
 # Payloads in wire order (fields sorted by type size, extensions last).
 # HIL_ACTUATOR_CONTROLS: time_usec u64, flags u64, controls f32[16], mode u8.
 _HIL_ACTUATOR_CONTROLS = struct.Struct("<QQ16fB")
 # HIL_SENSOR: time_usec u64, 13 x f32, fields_updated u32, id u8 (extension).
 _HIL_SENSOR = struct.Struct("<Q13fIB")
+# HIL_STATE_QUATERNION: time_usec u64, attitude_quaternion f32[4], 3 x f32 rates, lat, lon, alt
+# i32, vx, vy, vz i16, ind/true airspeed u16, x/y/zacc i16.
+_HIL_STATE_QUATERNION = struct.Struct("<Q4ffffiiihhhHHhhh")
+# ESC_STATUS: time_usec u64, rpm i32[4], voltage f32[4], current f32[4], index u8.
+_ESC_STATUS = struct.Struct("<Q4i4f4fB")
+# BATTERY_STATUS: current_consumed, energy_consumed i32, temperature i16, voltages u16[10],
+# current_battery i16, id, battery_function, type u8, battery_remaining i8, then the extensions
+# time_remaining i32, charge_state u8, voltages_ext u16[4], mode u8, fault_bitmask u32.
+_BATTERY_STATUS = struct.Struct("<iih10HhBBBbiB4HBI")
 # The nine header bytes the CRC covers (everything after the magic byte).
 _HEADER_V2 = struct.Struct("<BBBBBBHB")
 _CRC = struct.Struct("<H")
@@ -152,6 +172,81 @@ def decode_hil_sensor(payload: bytes) -> tuple:
     if len(payload) < _HIL_SENSOR.size:
         payload = bytes(payload) + bytes(_HIL_SENSOR.size - len(payload))
     return _HIL_SENSOR.unpack_from(payload)
+
+
+def encode_hil_state_quaternion(
+    seq: int,
+    sysid: int,
+    compid: int,
+    time_usec: int,
+    attitude_quaternion: Sequence[float],
+    rollspeed: float,
+    pitchspeed: float,
+    yawspeed: float,
+    lat: int,
+    lon: int,
+    alt: int,
+    vx: int,
+    vy: int,
+    vz: int,
+    ind_airspeed: int,
+    true_airspeed: int,
+    xacc: int,
+    yacc: int,
+    zacc: int,
+) -> bytes:
+    """HIL_STATE_QUATERNION (id 115) as a MAVLink 2 frame, byte for byte what pymavlink packs."""
+    qw, qx, qy, qz = attitude_quaternion
+    payload = _HIL_STATE_QUATERNION.pack(
+        time_usec, qw, qx, qy, qz, rollspeed, pitchspeed, yawspeed, lat, lon, alt, vx, vy, vz,
+        ind_airspeed, true_airspeed, xacc, yacc, zacc,
+    )
+    return pack_frame(HIL_STATE_QUATERNION_ID, HIL_STATE_QUATERNION_CRC_EXTRA, payload, seq, sysid, compid)
+
+
+def encode_esc_status(
+    seq: int,
+    sysid: int,
+    compid: int,
+    index: int,
+    time_usec: int,
+    rpm: Sequence[int],
+    voltage: Sequence[float],
+    current: Sequence[float],
+) -> bytes:
+    """ESC_STATUS (id 291) as a MAVLink 2 frame (four ESCs from ``index``), as pymavlink packs it."""
+    r0, r1, r2, r3 = rpm
+    v0, v1, v2, v3 = voltage
+    c0, c1, c2, c3 = current
+    payload = _ESC_STATUS.pack(time_usec, r0, r1, r2, r3, v0, v1, v2, v3, c0, c1, c2, c3, index)
+    return pack_frame(ESC_STATUS_ID, ESC_STATUS_CRC_EXTRA, payload, seq, sysid, compid)
+
+
+def encode_battery_status(
+    seq: int,
+    sysid: int,
+    compid: int,
+    id: int,  # noqa: A002 - MAVLink's field name
+    battery_function: int,
+    type: int,  # noqa: A002 - MAVLink's field name
+    temperature: int,
+    voltages: Sequence[int],
+    current_battery: int,
+    current_consumed: int,
+    energy_consumed: int,
+    battery_remaining: int,
+    time_remaining: int = 0,
+    charge_state: int = 0,
+    voltages_ext: Sequence[int] = (0, 0, 0, 0),
+    mode: int = 0,
+    fault_bitmask: int = 0,
+) -> bytes:
+    """BATTERY_STATUS (id 147) as a MAVLink 2 frame, as pymavlink packs it (extensions default to 0)."""
+    payload = _BATTERY_STATUS.pack(
+        current_consumed, energy_consumed, temperature, *voltages, current_battery, id, battery_function, type,
+        battery_remaining, time_remaining, charge_state, *voltages_ext, mode, fault_bitmask,
+    )
+    return pack_frame(BATTERY_STATUS_ID, BATTERY_STATUS_CRC_EXTRA, payload, seq, sysid, compid)
 
 
 class Frame(NamedTuple):
@@ -283,20 +378,57 @@ class FrameReader:
             yield Frame(msgid, sysid, compid, payload, raw)
 
 
-_slow_mav = None
+_slow_plans: dict = {}
+
+
+def _slow_plan(msgid: int):
+    """What pymavlink's ``MAVLink.decode`` works out per message type, worked out once."""
+    from protocol.dialect import mavlink
+
+    cls = mavlink.mavlink_map[msgid]
+    lengths = cls.lengths
+    fields = []
+    for order in cls.orders:
+        tip = sum(lengths[:order])
+        fields.append((tip, lengths[order]))
+    plan = (cls, cls.crc_extra, cls.unpacker, cls.unpacker.size, tuple(fields), mavlink)
+    _slow_plans[msgid] = plan
+    return plan
 
 
 def parse_slow(msgid: int, payload: bytes, sysid: int = 0, compid: int = 0, seq: int = 0):
     """Decode any dialect message (e.g. a :class:`Frame`'s payload) into a pymavlink message object.
 
-    Costs what pymavlink costs; meant for everything but the two hot messages.
-    Raises ``KeyError`` for an id the dialect does not know.
+    The object is the one ``MAVLink.decode`` of the same frame (unsigned MAVLink 2) returns, every
+    attribute included (``_msgbuf``, ``_payload``, ``_crc``, ``_header``); it is built directly,
+    without pymavlink's second CRC pass and generic field loop (5x cheaper, tests compare the two
+    for every message of the dialect). Raises ``KeyError`` for an id the dialect does not know.
     """
-    global _slow_mav
-    from protocol.dialect import mavlink, new_mav
-
-    if _slow_mav is None:
-        _slow_mav = new_mav(0, 0)
-    cls = mavlink.mavlink_map[msgid]
-    frame = pack_frame(msgid, cls.crc_extra, bytes(payload), seq, sysid, compid)
-    return _slow_mav.decode(bytearray(frame))
+    plan = _slow_plans.get(msgid) or _slow_plan(msgid)
+    cls, crc_extra, unpacker, size, fields, mavlink = plan
+    frame = pack_frame(msgid, crc_extra, bytes(payload), seq, sysid, compid)
+    mlen = frame[1]
+    body = frame[10:10 + mlen]
+    if mlen < size:
+        body += bytes(size - mlen)
+    t = unpacker.unpack(body[:size])
+    values = []
+    for tip, length in fields:
+        field = t[tip]
+        if length == 1 or isinstance(field, bytes):
+            if isinstance(field, bytes):
+                field = field.rstrip(b"\x00")
+            values.append(field)
+        else:
+            values.append(list(t[tip:tip + length]))
+    try:
+        m = cls(*values)
+    except Exception as exc:
+        raise mavlink.MAVError(f"Unable to instantiate MAVLink message of type {cls} : {exc}") from exc
+    msgbuf = bytearray(frame)
+    m._signed = False
+    m._msgbuf = msgbuf
+    m._payload = msgbuf[6:-2]
+    m._crc = frame[-2] | frame[-1] << 8
+    m._header = mavlink.MAVLink_header(msgid, 0, 0, mlen, seq & 0xFF, sysid, compid)
+    return m
