@@ -23,7 +23,7 @@ from textual.containers import Horizontal, Vertical
 from textual.message import Message
 from textual.css.query import NoMatches
 from textual.widgets import DataTable, Footer, Input, RichLog, Sparkline, Static, TabbedContent, Tabs, TabPane
-from textual_plot import HiResMode, PlotWidget
+from textual_plot import HiResMode, NumericAxisFormatter, PlotWidget
 
 from groundstation import views
 from groundstation.commands import ACTIONS, Action, CommandEvent, result_name
@@ -65,6 +65,29 @@ def render_lines(lines: list[views.Line], label_width: int = 8) -> Text:
     return text
 
 
+class CompactFormatter(NumericAxisFormatter):
+    """Tick labels in 3 significant digits (5.6e-03, 0.25, 120): fit the 8-column margin."""
+
+    def get_labels_for_ticks(self, ticks):
+        return [f"{t:.3g}" if abs(t) >= 1e-3 or t == 0 else f"{t:.1e}" for t in ticks]
+
+
+def limits(values, *, floor: float | None = None, min_span: float = 0.0, pad: float = 0.1) -> tuple[float, float]:
+    """y limits around the finite ``values``: padded, at least ``min_span`` wide, not below ``floor``."""
+    finite = [v for v in values if v == v and abs(v) != math.inf]
+    if not finite:
+        return (0.0, 1.0) if floor is None else (floor, floor + max(min_span, 1.0))
+    lo, hi = min(finite), max(finite)
+    span = hi - lo
+    lo, hi = lo - pad * span, hi + pad * span
+    if hi - lo < min_span:
+        mid = 0.5 * (hi + lo)
+        lo, hi = mid - 0.5 * min_span, mid + 0.5 * min_span
+    if floor is not None and lo < floor <= min(finite):
+        lo = floor
+    return lo, hi
+
+
 class Plot(PlotWidget, can_focus=False):
     """A textual-plot PlotWidget that redraws only when its data changed."""
 
@@ -77,8 +100,9 @@ class Plot(PlotWidget, can_focus=False):
         self.margin_top = 0
         self.margin_bottom = 2
         self.margin_left = 9
+        self.set_y_formatter(CompactFormatter())
 
-    def show(self, key, x, series) -> None:
+    def show(self, key, x, series, ylim: tuple[float, float] | None = None) -> None:
         """Plot ``series`` [(ys, style)] against ``x`` unless ``key`` says nothing changed."""
         if key == self._key:
             return
@@ -86,6 +110,8 @@ class Plot(PlotWidget, can_focus=False):
         self.clear()
         if len(x) < 2:
             return
+        if ylim is not None:
+            self.set_ylimits(*ylim)
         for ys, style in series:
             self.plot(x, ys, line_style=style, hires_mode=HiResMode.BRAILLE)
 
@@ -195,7 +221,12 @@ class ArcGcsApp(App):
         def keys(b: Binding) -> str:
             return b.key_display or b.key.replace("question_mark", "?").replace("slash", "/")
 
-        glob = [(keys(b), b.description) for b in self.GLOBAL_BINDINGS]
+        glob: list[tuple[str, str]] = []
+        for b in self.GLOBAL_BINDINGS:  # one row per description: "? / f1  Help"
+            if glob and glob[-1][1] == b.description:
+                glob[-1] = (f"{glob[-1][0]} / {keys(b)}", b.description)
+            else:
+                glob.append((keys(b), b.description))
         glob.insert(0, ("Tab / ←→", "Move between tabs (mouse: click a tab)"))
         cmds = [(a.key, f"{a.title}: {a.help}") for a in ACTIONS]
         params = [(keys(b), b.tooltip or b.description) for b in self.PARAM_BINDINGS]
@@ -429,11 +460,12 @@ class ArcGcsApp(App):
         self.query_one("#inertia-title", Static).update(title)
         if data:
             t, *cols = data["inertia"]
-            self.query_one("#inertia-plot", Plot).show(data["inertia_key"], t, list(zip(cols[:3], J_STYLES)))
+            ylim = limits([y for col in cols[:3] for y in col], floor=0.0, min_span=1e-3)
+            self.query_one("#inertia-plot", Plot).show(data["inertia_key"], t, list(zip(cols[:3], J_STYLES)), ylim)
 
     def _draw_tracking(self, data: dict) -> None:
         axis = self.axis
-        title = Text(f"Rate tracking, {views.AXIS_NAMES[axis]} ({AXES[axis]}; x: next axis), rad/s  ", style="bold")
+        title = Text(f"{views.AXIS_NAMES[axis].title()} rate ({AXES[axis]}: next axis), rad/s  ", style="bold")
         for label, style in (("desired", "dim white"), ("reference", "bright_green"), ("measured", "bright_magenta")):
             title.append(f"── {label} ", style=style)
         self.query_one("#rate-title", Static).update(title)
@@ -444,15 +476,18 @@ class ArcGcsApp(App):
         if not data:
             return
         t, *c = data["rates"]
+        shown = [c[axis], c[3 + axis], c[6 + axis]] if c[0] else [[], [], []]
         self.query_one("#rate-plot", Plot).show(
-            data["rates_key"], t,
-            [(c[axis], "dim white"), (c[3 + axis], "bright_green"), (c[6 + axis], "bright_magenta")])
+            data["rates_key"], t, list(zip(shown, ("dim white", "bright_green", "bright_magenta"))),
+            limits([y for col in shown for y in col], min_span=0.2))
         t, mass, var = data["mass"]
         two_sigma = [2.0 * math.sqrt(x) if x == x and x >= 0 else float("nan") for x in var]
         upper = [m + s for m, s in zip(mass, two_sigma)]
         lower = [m - s for m, s in zip(mass, two_sigma)]
+        band = max([s for s in two_sigma[-1:] if s == s] + [0.02 * abs(mass[-1]) if mass else 0.0])
+        ylim = limits(list(mass), min_span=4.0 * band)
         self.query_one("#mass-plot", Plot).show(
-            data["mass_key"], t, [(upper, "blue"), (lower, "blue"), (mass, "bright_cyan")])
+            data["mass_key"], t, [(upper, "blue"), (lower, "blue"), (mass, "bright_cyan")], ylim)
 
     def _draw_params(self, data: dict) -> None:
         table = self.query_one("#param-table", DataTable)

@@ -18,15 +18,16 @@ from protocol.params import ParamDef, validate
 __all__ = ["ChoiceScreen", "ConfirmScreen", "HelpScreen", "ParamEditScreen", "PathScreen", "PromptScreen"]
 
 MODAL_CSS = """
-ModalScreen { align: center middle; }
-ModalScreen > Vertical {
-    width: 64; max-width: 100%; height: auto; max-height: 100%;
+& { align: center middle; }
+#dialog {
+    width: 66; max-width: 100%; height: auto; max-height: 100%;
     border: round $accent; background: $surface; padding: 0 1;
 }
-ModalScreen .title { text-style: bold; }
-ModalScreen .hint { color: $text-muted; }
-ModalScreen .error { color: $error; }
-ModalScreen Input { margin: 0; }
+.title { text-style: bold; }
+.hint { color: $text-muted; }
+.error { color: $error; }
+Input { margin: 0; }
+OptionList { height: auto; max-height: 8; }
 """
 
 
@@ -49,7 +50,7 @@ class ConfirmScreen(_Modal):
         self.question = question
 
     def compose(self) -> ComposeResult:
-        with Vertical():
+        with Vertical(id="dialog"):
             yield Label(self.question, classes="title")
             yield Label("y / Enter: yes    n / Esc: no", classes="hint")
 
@@ -62,13 +63,13 @@ class _ValidatedModal(_Modal):
         event.stop()
         result = event.validation_result
         if result is not None and not result.is_valid:
-            self.query_one("#error", Label).update("; ".join(result.failure_descriptions))
+            self.query_one("#error", Label).update(result.failure_descriptions[0])
             return
         self.accept(event.value)
 
     def on_input_changed(self, event: Input.Changed) -> None:
         result = event.validation_result
-        text = "" if result is None or result.is_valid else "; ".join(result.failure_descriptions)
+        text = "" if result is None or result.is_valid else result.failure_descriptions[0]
         self.query_one("#error", Label).update(text)
 
     def accept(self, text: str) -> None:
@@ -85,7 +86,7 @@ class PromptScreen(_ValidatedModal):
 
     def compose(self) -> ComposeResult:
         arg = self.arg
-        with Vertical():
+        with Vertical(id="dialog"):
             yield Label(self.title_text, classes="title")
             yield Label(f"{arg.name} [{arg.min:g}, {arg.max:g}] {arg.unit}".rstrip(), classes="hint")
             default = "" if arg.default is None else format(arg.default, "g")
@@ -108,7 +109,7 @@ class ChoiceScreen(_Modal):
         self.current = current
 
     def compose(self) -> ComposeResult:
-        with Vertical():
+        with Vertical(id="dialog"):
             yield Label(self.title_text, classes="title")
             options = [Option(f"{v}  {label}" + ("  (now)" if v == self.current else ""), id=str(v))
                        for v, label in self.choices]
@@ -151,7 +152,7 @@ class ParamEditScreen(_ValidatedModal):
     def compose(self) -> ComposeResult:
         d = self.defn
         current = "?" if self.current is None else format_value(self.current)
-        with Vertical():
+        with Vertical(id="dialog"):
             yield Label(f"{self.param} = {current}", classes="title")
             if d is not None:
                 yield Label(d.description)
@@ -192,7 +193,7 @@ class PathScreen(_Modal):
         self.default = default
 
     def compose(self) -> ComposeResult:
-        with Vertical():
+        with Vertical(id="dialog"):
             yield Label(self.title_text, classes="title")
             yield Input(self.default, id="path", select_on_focus=False)
             yield Label("Enter: ok    Esc: cancel", classes="hint")
@@ -207,8 +208,8 @@ class HelpScreen(_Modal):
     """Every key of the app, grouped; built from the bindings themselves."""
 
     DEFAULT_CSS = MODAL_CSS + """
-    HelpScreen > Vertical { width: 78; height: 100%; }
-    HelpScreen VerticalScroll { height: 1fr; }
+    #dialog { width: 80; height: 100%; }
+    VerticalScroll { height: 1fr; }
     """
     BINDINGS = [Binding("escape,q,question_mark,f1", "cancel", "Close")]
 
@@ -225,7 +226,7 @@ class HelpScreen(_Modal):
             for keys, description in rows:
                 table.add_row(keys, description)
             table.add_row("", "")
-        with Vertical():
+        with Vertical(id="dialog"):
             yield Label("ARC ground station: keys", classes="title")
             with VerticalScroll():
                 yield Static(table, id="help-table")

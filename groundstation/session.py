@@ -83,6 +83,9 @@ class GroundStation:
                 self.tlog_path.parent.mkdir(parents=True, exist_ok=True)
             self.conn = open_link(connection, sysid, compid, tlog_path=self.tlog_path)
             self.description = connection
+            endpoint = self.conn.endpoint
+            if endpoint.kind in ("udpin", "tcpin") and endpoint.port == 0:  # say which port was bound
+                self.description = f"{endpoint.kind}:{endpoint.host}:{self.conn.port.getsockname()[1]}"
         else:
             self.conn = connection
             self.description = getattr(connection, "description", type(connection).__name__)
