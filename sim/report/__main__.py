@@ -1,0 +1,3 @@
+from sim.report.cli import main
+
+raise SystemExit(main())
