@@ -104,17 +104,21 @@ class Motors:
                 self._alpha = -math.expm1(-dt / self.time_constant)
             a = self._alpha
             k = self.gain
-            new = [n + (k * (lo if c < lo else hi if c > hi else c) - n) * a for n, c in zip(old, n_cmd)]
-        else:
-            new = [lo if c < lo else hi if c > hi else c for c in n_cmd]
-        self.speeds = new
-        sq = [0.5 * (a * a + b * b) for a, b in zip(old, new)]
+        new = []
+        append = new.append
         t = l = m = nn = 0.0
-        for s, cl, cm, cn in zip(sq, self._cl, self._cm, self._cn):
+        # One pass: new speed (exact PT1), then the step's mean n^2 (trapezoid) into the loads;
+        # the same operations in the same order as a pass per quantity.
+        for n, c, cl, cm, cn in zip(old, n_cmd, self._cl, self._cm, self._cn):
+            c = lo if c < lo else hi if c > hi else c
+            v = n + (k * c - n) * a if self.dynamics else c
+            append(v)
+            s = 0.5 * (n * n + v * v)
             t += s
             l += cl * s
             m += cm * s
             nn += cn * s
+        self.speeds = new
         self.thrust = self.kn * t
         self.L, self.M, self.N = l, m, nn
         if self.gyro:

@@ -318,42 +318,98 @@ class RigidBody:
         i11, i12 = ji[1][1], ji[1][2]
         i22 = ji[2][2]
 
-        def rot(qw, qx, qy, qz, wx, wy, wz):
-            # q_dot = 1/2 q (x) (0, w)
-            dqw = -0.5 * (qx * wx + qy * wy + qz * wz)
-            dqx = 0.5 * (qw * wx + qy * wz - qz * wy)
-            dqy = 0.5 * (qw * wy - qx * wz + qz * wx)
-            dqz = 0.5 * (qw * wz + qx * wy - qy * wx)
-            # h = J w + h_r ; w_dot = J^-1 (tau - w x h)
-            hx = j00 * wx + j01 * wy + j02 * wz
-            hy = j01 * wx + j11 * wy + j12 * wz
-            hzz = j02 * wx + j12 * wy + j22 * wz + hz
-            ux = tx - (wy * hzz - wz * hy)
-            uy = ty - (wz * hx - wx * hzz)
-            uz = tz - (wx * hy - wy * hx)
-            return (dqw, dqx, dqy, dqz,
-                    i00 * ux + i01 * uy + i02 * uz,
-                    i01 * ux + i11 * uy + i12 * uz,
-                    i02 * ux + i12 * uy + i22 * uz)
-
+        # RK4 of q_dot = 1/2 q (x) (0, w), w_dot = J^-1 (tau - w x (J w + h_r)), the four stages written
+        # out in plain floats (no closure, no tuples: about twice as fast; tests compare the result with
+        # the straightforward version bit for bit).
         qw, qx, qy, qz = self.qw, self.qx, self.qy, self.qz
         wx, wy, wz = self.wx, self.wy, self.wz
         h2 = 0.5 * dt
-        a1 = rot(qw, qx, qy, qz, wx, wy, wz)
-        q2 = (qw + h2 * a1[0], qx + h2 * a1[1], qy + h2 * a1[2], qz + h2 * a1[3])
-        a2 = rot(q2[0], q2[1], q2[2], q2[3], wx + h2 * a1[4], wy + h2 * a1[5], wz + h2 * a1[6])
-        q3 = (qw + h2 * a2[0], qx + h2 * a2[1], qy + h2 * a2[2], qz + h2 * a2[3])
-        a3 = rot(q3[0], q3[1], q3[2], q3[3], wx + h2 * a2[4], wy + h2 * a2[5], wz + h2 * a2[6])
-        q4 = (qw + dt * a3[0], qx + dt * a3[1], qy + dt * a3[2], qz + dt * a3[3])
-        a4 = rot(q4[0], q4[1], q4[2], q4[3], wx + dt * a3[4], wy + dt * a3[5], wz + dt * a3[6])
+        # stage 1 (the derivative of the original closure rot(), inlined: same operations, same order)
+        dqw1 = -0.5 * (qx * wx + qy * wy + qz * wz)
+        dqx1 = 0.5 * (qw * wx + qy * wz - qz * wy)
+        dqy1 = 0.5 * (qw * wy - qx * wz + qz * wx)
+        dqz1 = 0.5 * (qw * wz + qx * wy - qy * wx)
+        hx = j00 * wx + j01 * wy + j02 * wz
+        hy = j01 * wx + j11 * wy + j12 * wz
+        hzz = j02 * wx + j12 * wy + j22 * wz + hz
+        ux = tx - (wy * hzz - wz * hy)
+        uy = ty - (wz * hx - wx * hzz)
+        uz = tz - (wx * hy - wy * hx)
+        dwx1 = i00 * ux + i01 * uy + i02 * uz
+        dwy1 = i01 * ux + i11 * uy + i12 * uz
+        dwz1 = i02 * ux + i12 * uy + i22 * uz
+        # stage 2
+        qw2 = qw + h2 * dqw1
+        qx2 = qx + h2 * dqx1
+        qy2 = qy + h2 * dqy1
+        qz2 = qz + h2 * dqz1
+        wx2 = wx + h2 * dwx1
+        wy2 = wy + h2 * dwy1
+        wz2 = wz + h2 * dwz1
+        dqw2 = -0.5 * (qx2 * wx2 + qy2 * wy2 + qz2 * wz2)
+        dqx2 = 0.5 * (qw2 * wx2 + qy2 * wz2 - qz2 * wy2)
+        dqy2 = 0.5 * (qw2 * wy2 - qx2 * wz2 + qz2 * wx2)
+        dqz2 = 0.5 * (qw2 * wz2 + qx2 * wy2 - qy2 * wx2)
+        hx = j00 * wx2 + j01 * wy2 + j02 * wz2
+        hy = j01 * wx2 + j11 * wy2 + j12 * wz2
+        hzz = j02 * wx2 + j12 * wy2 + j22 * wz2 + hz
+        ux = tx - (wy2 * hzz - wz2 * hy)
+        uy = ty - (wz2 * hx - wx2 * hzz)
+        uz = tz - (wx2 * hy - wy2 * hx)
+        dwx2 = i00 * ux + i01 * uy + i02 * uz
+        dwy2 = i01 * ux + i11 * uy + i12 * uz
+        dwz2 = i02 * ux + i12 * uy + i22 * uz
+        # stage 3
+        qw3 = qw + h2 * dqw2
+        qx3 = qx + h2 * dqx2
+        qy3 = qy + h2 * dqy2
+        qz3 = qz + h2 * dqz2
+        wx3 = wx + h2 * dwx2
+        wy3 = wy + h2 * dwy2
+        wz3 = wz + h2 * dwz2
+        dqw3 = -0.5 * (qx3 * wx3 + qy3 * wy3 + qz3 * wz3)
+        dqx3 = 0.5 * (qw3 * wx3 + qy3 * wz3 - qz3 * wy3)
+        dqy3 = 0.5 * (qw3 * wy3 - qx3 * wz3 + qz3 * wx3)
+        dqz3 = 0.5 * (qw3 * wz3 + qx3 * wy3 - qy3 * wx3)
+        hx = j00 * wx3 + j01 * wy3 + j02 * wz3
+        hy = j01 * wx3 + j11 * wy3 + j12 * wz3
+        hzz = j02 * wx3 + j12 * wy3 + j22 * wz3 + hz
+        ux = tx - (wy3 * hzz - wz3 * hy)
+        uy = ty - (wz3 * hx - wx3 * hzz)
+        uz = tz - (wx3 * hy - wy3 * hx)
+        dwx3 = i00 * ux + i01 * uy + i02 * uz
+        dwy3 = i01 * ux + i11 * uy + i12 * uz
+        dwz3 = i02 * ux + i12 * uy + i22 * uz
+        # stage 4
+        qw4 = qw + dt * dqw3
+        qx4 = qx + dt * dqx3
+        qy4 = qy + dt * dqy3
+        qz4 = qz + dt * dqz3
+        wx4 = wx + dt * dwx3
+        wy4 = wy + dt * dwy3
+        wz4 = wz + dt * dwz3
+        dqw4 = -0.5 * (qx4 * wx4 + qy4 * wy4 + qz4 * wz4)
+        dqx4 = 0.5 * (qw4 * wx4 + qy4 * wz4 - qz4 * wy4)
+        dqy4 = 0.5 * (qw4 * wy4 - qx4 * wz4 + qz4 * wx4)
+        dqz4 = 0.5 * (qw4 * wz4 + qx4 * wy4 - qy4 * wx4)
+        hx = j00 * wx4 + j01 * wy4 + j02 * wz4
+        hy = j01 * wx4 + j11 * wy4 + j12 * wz4
+        hzz = j02 * wx4 + j12 * wy4 + j22 * wz4 + hz
+        ux = tx - (wy4 * hzz - wz4 * hy)
+        uy = ty - (wz4 * hx - wx4 * hzz)
+        uz = tz - (wx4 * hy - wy4 * hx)
+        dwx4 = i00 * ux + i01 * uy + i02 * uz
+        dwy4 = i01 * ux + i11 * uy + i12 * uz
+        dwz4 = i02 * ux + i12 * uy + i22 * uz
+
         h6 = dt / 6.0
-        nqw = qw + h6 * (a1[0] + 2.0 * (a2[0] + a3[0]) + a4[0])
-        nqx = qx + h6 * (a1[1] + 2.0 * (a2[1] + a3[1]) + a4[1])
-        nqy = qy + h6 * (a1[2] + 2.0 * (a2[2] + a3[2]) + a4[2])
-        nqz = qz + h6 * (a1[3] + 2.0 * (a2[3] + a3[3]) + a4[3])
-        self.wx = wx + h6 * (a1[4] + 2.0 * (a2[4] + a3[4]) + a4[4])
-        self.wy = wy + h6 * (a1[5] + 2.0 * (a2[5] + a3[5]) + a4[5])
-        self.wz = wz + h6 * (a1[6] + 2.0 * (a2[6] + a3[6]) + a4[6])
+        nqw = qw + h6 * (dqw1 + 2.0 * (dqw2 + dqw3) + dqw4)
+        nqx = qx + h6 * (dqx1 + 2.0 * (dqx2 + dqx3) + dqx4)
+        nqy = qy + h6 * (dqy1 + 2.0 * (dqy2 + dqy3) + dqy4)
+        nqz = qz + h6 * (dqz1 + 2.0 * (dqz2 + dqz3) + dqz4)
+        self.wx = wx + h6 * (dwx1 + 2.0 * (dwx2 + dwx3) + dwx4)
+        self.wy = wy + h6 * (dwy1 + 2.0 * (dwy2 + dwy3) + dwy4)
+        self.wz = wz + h6 * (dwz1 + 2.0 * (dwz2 + dwz3) + dwz4)
         n = 1.0 / math.sqrt(nqw * nqw + nqx * nqx + nqy * nqy + nqz * nqz)
         self.qw, self.qx, self.qy, self.qz = nqw * n, nqx * n, nqy * n, nqz * n
 
@@ -365,30 +421,44 @@ class RigidBody:
         im = 1.0 / self.mass
         g = self.gravity
 
-        def acc(qw, qx, qy, qz):
-            # R(q) F_b / m for an unnormalised stage quaternion (error O(dt^5), renormalised anyway)
-            return ((((1.0 - 2.0 * (qy * qy + qz * qz)) * fx + 2.0 * (qx * qy - qw * qz) * fy
-                      + 2.0 * (qx * qz + qw * qy) * fz) * im),
-                    ((2.0 * (qx * qy + qw * qz) * fx + (1.0 - 2.0 * (qx * qx + qz * qz)) * fy
-                      + 2.0 * (qy * qz - qw * qx) * fz) * im),
-                    ((2.0 * (qx * qz - qw * qy) * fx + 2.0 * (qy * qz + qw * qx) * fy
-                      + (1.0 - 2.0 * (qx * qx + qy * qy)) * fz) * im + g))
-
         if fx == 0.0 and fy == 0.0 and fz == 0.0:
-            b1 = b2 = b3 = b4 = (0.0, 0.0, g)
+            b1x = b2x = b3x = b4x = 0.0
+            b1y = b2y = b3y = b4y = 0.0
+            b1z = b2z = b3z = b4z = g
         else:
-            b1 = acc(qw, qx, qy, qz)
-            b2 = acc(*q2)
-            b3 = acc(*q3)
-            b4 = acc(*q4)
+            # R(q) F_b / m + g at the four stage attitudes (unnormalised; error O(dt^5), renormalised anyway)
+            b1x = ((1.0 - 2.0 * (qy * qy + qz * qz)) * fx + 2.0 * (qx * qy - qw * qz) * fy
+                   + 2.0 * (qx * qz + qw * qy) * fz) * im
+            b1y = (2.0 * (qx * qy + qw * qz) * fx + (1.0 - 2.0 * (qx * qx + qz * qz)) * fy
+                   + 2.0 * (qy * qz - qw * qx) * fz) * im
+            b1z = (2.0 * (qx * qz - qw * qy) * fx + 2.0 * (qy * qz + qw * qx) * fy
+                   + (1.0 - 2.0 * (qx * qx + qy * qy)) * fz) * im + g
+            b2x = ((1.0 - 2.0 * (qy2 * qy2 + qz2 * qz2)) * fx + 2.0 * (qx2 * qy2 - qw2 * qz2) * fy
+                   + 2.0 * (qx2 * qz2 + qw2 * qy2) * fz) * im
+            b2y = (2.0 * (qx2 * qy2 + qw2 * qz2) * fx + (1.0 - 2.0 * (qx2 * qx2 + qz2 * qz2)) * fy
+                   + 2.0 * (qy2 * qz2 - qw2 * qx2) * fz) * im
+            b2z = (2.0 * (qx2 * qz2 - qw2 * qy2) * fx + 2.0 * (qy2 * qz2 + qw2 * qx2) * fy
+                   + (1.0 - 2.0 * (qx2 * qx2 + qy2 * qy2)) * fz) * im + g
+            b3x = ((1.0 - 2.0 * (qy3 * qy3 + qz3 * qz3)) * fx + 2.0 * (qx3 * qy3 - qw3 * qz3) * fy
+                   + 2.0 * (qx3 * qz3 + qw3 * qy3) * fz) * im
+            b3y = (2.0 * (qx3 * qy3 + qw3 * qz3) * fx + (1.0 - 2.0 * (qx3 * qx3 + qz3 * qz3)) * fy
+                   + 2.0 * (qy3 * qz3 - qw3 * qx3) * fz) * im
+            b3z = (2.0 * (qx3 * qz3 - qw3 * qy3) * fx + 2.0 * (qy3 * qz3 + qw3 * qx3) * fy
+                   + (1.0 - 2.0 * (qx3 * qx3 + qy3 * qy3)) * fz) * im + g
+            b4x = ((1.0 - 2.0 * (qy4 * qy4 + qz4 * qz4)) * fx + 2.0 * (qx4 * qy4 - qw4 * qz4) * fy
+                   + 2.0 * (qx4 * qz4 + qw4 * qy4) * fz) * im
+            b4y = (2.0 * (qx4 * qy4 + qw4 * qz4) * fx + (1.0 - 2.0 * (qx4 * qx4 + qz4 * qz4)) * fy
+                   + 2.0 * (qy4 * qz4 - qw4 * qx4) * fz) * im
+            b4z = (2.0 * (qx4 * qz4 - qw4 * qy4) * fx + 2.0 * (qy4 * qz4 + qw4 * qx4) * fy
+                   + (1.0 - 2.0 * (qx4 * qx4 + qy4 * qy4)) * fz) * im + g
         vx, vy, vz = self.vx, self.vy, self.vz
         # k_p stages: v, v + h/2 b1, v + h/2 b2, v + h b3
-        self.px += dt * vx + dt * h6 * (b1[0] + b2[0] + b3[0])
-        self.py += dt * vy + dt * h6 * (b1[1] + b2[1] + b3[1])
-        self.pz += dt * vz + dt * h6 * (b1[2] + b2[2] + b3[2])
-        self.ax = (b1[0] + 2.0 * (b2[0] + b3[0]) + b4[0]) / 6.0
-        self.ay = (b1[1] + 2.0 * (b2[1] + b3[1]) + b4[1]) / 6.0
-        self.az = (b1[2] + 2.0 * (b2[2] + b3[2]) + b4[2]) / 6.0
+        self.px += dt * vx + dt * h6 * (b1x + b2x + b3x)
+        self.py += dt * vy + dt * h6 * (b1y + b2y + b3y)
+        self.pz += dt * vz + dt * h6 * (b1z + b2z + b3z)
+        self.ax = (b1x + 2.0 * (b2x + b3x) + b4x) / 6.0
+        self.ay = (b1y + 2.0 * (b2y + b3y) + b4y) / 6.0
+        self.az = (b1z + 2.0 * (b2z + b3z) + b4z) / 6.0
         self.vx = vx + dt * self.ax
         self.vy = vy + dt * self.ay
         self.vz = vz + dt * self.az

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import json
 import math
-import select
+import struct
 import socket
 import sys
 import time
@@ -28,6 +28,12 @@ MSG_HEARTBEAT = 0
 MSG_HIL_ACTUATOR_CONTROLS = 93
 HIL_SENSOR_ALL_FIELDS = 0x1FFF  # acc, gyro, mag, abs/diff pressure, pressure alt, temperature
 LOCKSTEP_FLAG = 1              # HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
+_LAT0, _LON0 = 47.3977419, 8.5455938  # PX4's default home (Zurich), degrees
+_LON_RADIUS = 6378137.0 * math.cos(math.radians(_LAT0))
+_TO_RPM = 60.0 / (2.0 * math.pi)
+_ZERO4 = (0.0, 0.0, 0.0, 0.0)
+_ARMED_FLAG = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+_TIMEVAL = struct.Struct("@ll")  # struct timeval for SO_RCVTIMEO (Linux/BSD, 64-bit)
 
 
 class SimLinkError(RuntimeError):
@@ -65,6 +71,7 @@ class _Transport:
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
             self.sock.bind((host, port))
         self.accept_timeout = accept_timeout
+        self._timeout = -1.0  # the timeout last set on self.sock
 
     @property
     def address(self):
@@ -80,20 +87,35 @@ class _Transport:
             return False
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.sock = sock
+        self._timeout = -1.0
         return True
 
     def recv(self, timeout: float | None) -> bytes | None:
-        """Bytes received, b'' when the peer closed (TCP), None on timeout."""
-        ready, _, _ = select.select([self.sock], [], [], timeout)
-        if not ready:
+        """Bytes received, b'' when the peer closed (TCP), None on timeout.
+
+        The socket stays blocking and the wait is the kernel's receive timeout (SO_RCVTIMEO): one
+        syscall per read, where select.select from Python and then recv cost two (and sends stay
+        a plain blocking sendall; a Python-level socket timeout would poll before every send too).
+        """
+        sock = self.sock
+        try:
+            if timeout is not None and timeout <= 0.0:
+                flags = socket.MSG_DONTWAIT
+            else:
+                flags = 0
+                if timeout != self._timeout:
+                    seconds = 0.0 if timeout is None else max(timeout, 1e-6)
+                    whole = int(seconds)
+                    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO,
+                                    _TIMEVAL.pack(whole, int(round((seconds - whole) * 1e6))))
+                    self._timeout = timeout
+            if self.kind == "tcp":
+                return sock.recv(65536, flags)
+            data, addr = sock.recvfrom(65536, flags)
+        except (BlockingIOError, InterruptedError, socket.timeout):
             return None
-        if self.kind == "tcp":
-            try:
-                data = self.sock.recv(65536)
-            except ConnectionError:
-                return b""
-            return data
-        data, addr = self.sock.recvfrom(65536)
+        except ConnectionError:
+            return b"" if self.kind == "tcp" else None
         self.peer = addr
         return data
 
@@ -149,6 +171,8 @@ class SimServer:
         self.armed = False
         self.steps = 0
         self.seq = 0
+        self._every_state, self._every_esc, self._every_battery = (
+            self._every["state"], self._every["esc"], self._every["battery"])
         self.truth_log_path = truth_log
         self._truth_file = None
         self.log = log or (lambda text: print(text, file=sys.stderr, flush=True))
@@ -169,48 +193,53 @@ class SimServer:
         v = self.vehicle
         t_us = v.time_us
         s = v.sensors()
-        # The low-rate messages of this sample go first: HIL_SENSOR triggers the autopilot's cycle.
-        out = []
         step = self.steps
-        every = self._every
-        if every["state"] and step % every["state"] == 0:
-            out.append(self._state_frame(t_us))
-        if every["esc"] and step % every["esc"] == 0:
-            out.extend(self._esc_frames(t_us))
-        if every["battery"] and step % every["battery"] == 0:
-            out.append(self._battery_frame())
-        out.append(hil_codec.encode_hil_sensor(
-            self._next_seq(), SIM_SYSID, SIM_COMPID, t_us,
-            s.accel[0], s.accel[1], s.accel[2], s.gyro[0], s.gyro[1], s.gyro[2],
-            s.mag[0], s.mag[1], s.mag[2], s.abs_pressure, 0.0, s.pressure_alt, s.temperature,
-            HIL_SENSOR_ALL_FIELDS, 0))
+        every_state, every_esc, every_battery = self._every_state, self._every_esc, self._every_battery
+        accel, gyro, mag = s.accel, s.gyro, s.mag
+        # The low-rate messages of this sample go first: HIL_SENSOR triggers the autopilot's cycle.
+        if (every_state and step % every_state == 0) or (every_esc and step % every_esc == 0) or \
+                (every_battery and step % every_battery == 0):
+            out = []
+            if every_state and step % every_state == 0:
+                out.append(self._state_frame(t_us))
+            if every_esc and step % every_esc == 0:
+                out.extend(self._esc_frames(t_us))
+            if every_battery and step % every_battery == 0:
+                out.append(self._battery_frame())
+        else:
+            out = None
+        sensor = hil_codec.encode_hil_sensor(
+            self._next_seq(), SIM_SYSID, SIM_COMPID, t_us, accel[0], accel[1], accel[2], gyro[0], gyro[1], gyro[2],
+            mag[0], mag[1], mag[2], s.abs_pressure, 0.0, s.pressure_alt, s.temperature, HIL_SENSOR_ALL_FIELDS, 0)
+        if out is None:
+            return sensor
+        out.append(sensor)
         return b"".join(out)
 
     def _state_frame(self, t_us: int) -> bytes:
         v = self.vehicle
-        qw, qx, qy, qz = v.quaternion
-        p, q, r = v.rates
-        x, y, z = v.position
-        vx, vy, vz = v.velocity
-        lat0, lon0 = 47.3977419, 8.5455938  # PX4's default home (Zurich), degrees
-        lat = lat0 + math.degrees(x / 6378137.0)
-        lon = lon0 + math.degrees(y / (6378137.0 * math.cos(math.radians(lat0))))
-        acc = v.sensors().accel
-        msg = mavlink.MAVLink_hil_state_quaternion_message(
-            t_us, [qw, qx, qy, qz], p, q, r, int(lat * 1e7), int(lon * 1e7), int(round(-z * 1000.0)),
-            _i16(vx * 100.0), _i16(vy * 100.0), _i16(vz * 100.0), 0, 0,
+        b = v.body
+        x, y, z = b.px, b.py, b.pz
+        lat = _LAT0 + math.degrees(x / 6378137.0)
+        lon = _LON0 + math.degrees(y / _LON_RADIUS)
+        acc = v.sensors().accel  # a second sample (noise drawn again), as this message always had
+        return hil_codec.encode_hil_state_quaternion(
+            self._next_seq(), SIM_SYSID, SIM_COMPID, t_us, (b.qw, b.qx, b.qy, b.qz), b.wx, b.wy, b.wz,
+            int(lat * 1e7), int(lon * 1e7), int(round(-z * 1000.0)),
+            _i16(b.vx * 100.0), _i16(b.vy * 100.0), _i16(b.vz * 100.0), 0, 0,
             _i16(acc[0] / 9.80665 * 1000.0), _i16(acc[1] / 9.80665 * 1000.0), _i16(acc[2] / 9.80665 * 1000.0))
-        return self._pack(msg)
 
     def _esc_frames(self, t_us: int) -> list:
-        speeds = self.vehicle.rotor_speeds
+        speeds = self.vehicle.motors.speeds
         frames = []
-        to_rpm = 60.0 / (2.0 * math.pi)
+        to_rpm = _TO_RPM
         for first in range(0, len(speeds), 4):
-            chunk = list(speeds[first:first + 4]) + [0.0] * (4 - len(speeds[first:first + 4]))
-            msg = mavlink.MAVLink_esc_status_message(
-                first, t_us, [int(round(n * to_rpm)) for n in chunk], [0.0] * 4, [0.0] * 4)
-            frames.append(self._pack(msg))
+            chunk = speeds[first:first + 4]
+            rpm = [int(round(n * to_rpm)) for n in chunk]
+            if len(rpm) < 4:
+                rpm += [0] * (4 - len(rpm))
+            frames.append(hil_codec.encode_esc_status(self._next_seq(), SIM_SYSID, SIM_COMPID, first, t_us, rpm,
+                                                      _ZERO4, _ZERO4))
         return frames
 
     def _battery_frame(self) -> bytes:
@@ -218,26 +247,27 @@ class SimServer:
         volts = v.battery_voltage
         cells = [65535] * 10
         cells[0] = min(65534, int(volts * 1000.0))  # all cells in the first field, as PX4 SITL does
-        msg = mavlink.MAVLink_battery_status_message(
-            0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 2500, cells,
-            int(v.battery_current * 100.0), -1, -1, int(round(v.battery_remaining)))
-        return self._pack(msg)
+        return hil_codec.encode_battery_status(
+            self._next_seq(), SIM_SYSID, SIM_COMPID, 0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO,
+            2500, cells, int(v.battery_current * 100.0), -1, -1, int(round(v.battery_remaining)))
 
     # --------------------------------------------------------------- messages in
     def _handle(self, data: bytes) -> int:
         """Feed received bytes; returns the number of HIL_ACTUATOR_CONTROLS frames seen."""
-        self.reader.feed(data)
+        reader = self.reader
+        reader.feed(data)
         count = 0
-        for msgid, _sysid, _compid, payload, _raw in self.reader.frames():
+        for msgid, _sysid, _compid, payload, _raw in reader.frames():
             if msgid == MSG_HIL_ACTUATOR_CONTROLS:
                 _t, controls, mode, _flags = hil_codec.decode_hil_actuator_controls(payload)
                 self.controls = controls
-                self.armed = bool(mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+                self.armed = bool(mode & _ARMED_FLAG)
                 count += 1
             elif msgid == MSG_HEARTBEAT:
                 self.heartbeat_seen = True
-        self.stats["actuator_frames"] += count
-        self.stats["crc_errors"] = self.reader.crc_errors
+        stats = self.stats
+        stats["actuator_frames"] += count
+        stats["crc_errors"] = reader.crc_errors
         return count
 
     def _wait_heartbeat(self) -> bool:
@@ -290,17 +320,26 @@ class SimServer:
     def _done(self) -> bool:
         return self.duration is not None and self.vehicle.time_us >= int(self.duration * 1e6)
 
-    def _step(self) -> None:
-        every = self._every["truth"]
-        if every and self.steps % every == 0:
-            self._log_truth()
+    def _step(self, truth_logged: bool = False) -> None:
+        if not truth_logged:
+            self._truth_due()
         self.vehicle.step(self.controls, self.dt)
         self.steps += 1
 
+    def _truth_due(self) -> None:
+        every = self._every["truth"]
+        if every and self.steps % every == 0:
+            self._log_truth()
+
     def _lockstep_loop(self) -> bool:
         transport = self.transport
-        while not self._done():
+        end_us = None if self.duration is None else int(self.duration * 1e6)
+        vehicle = self.vehicle
+        while end_us is None or vehicle.time_us < end_us:
             transport.send(self.sensor_frames())
+            # While the autopilot computes: the truth row of this sample (the state it was sent;
+            # nothing changes it before the step below), off the critical path of the lockstep.
+            self._truth_due()
             got = 0
             waited = 0.0
             while got == 0:
@@ -315,7 +354,7 @@ class SimServer:
                         return False
                     continue
                 got = self._handle(data)
-            self._step()
+            self._step(truth_logged=True)
         return True
 
     def _realtime_loop(self) -> bool:

@@ -127,10 +127,12 @@ class Vehicle:
         cmd = []
         for i in range(self.n_rotors):
             if i < nc:
-                try:
-                    c = float(controls[i])
-                except (TypeError, ValueError):
-                    c = 0.0
+                c = controls[i]
+                if type(c) is not float:
+                    try:
+                        c = float(c)
+                    except (TypeError, ValueError):
+                        c = 0.0
                 if c >= 0.0:
                     if c > 1.0:
                         c = 1.0 if c < _INF else 0.0
