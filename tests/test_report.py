@@ -236,7 +236,7 @@ def test_cli_rejects_unknown_names_and_needs_an_output_directory(tmp_path, capsy
     assert "fig5_3_case1" in capsys.readouterr().out
 
 
-def _write_tlog(path, with_dialect=True):
+def _write_tlog(path, with_dialect=True, error=0.01):
     """A tiny flight written by hand: inertia ramps to TRUTH, mass to MASS, both also in the mirror."""
     from protocol.dialect import new_mav
     from protocol.tlog import TlogWriter
@@ -256,7 +256,7 @@ def _write_tlog(path, with_dialect=True):
                 for j in range(4):
                     tt = t_ms + 25 * j
                     des = [math.sin(tt * 1e-3), 0.0, 0.0]
-                    msgs.append(mav.arc_rate_loop_encode(tt, des, des, [des[0] + 0.01, 0.0, 0.0], [0.0] * 3, 2.9))
+                    msgs.append(mav.arc_rate_loop_encode(tt, des, des, [des[0] + error, 0.0, 0.0], [0.0] * 3, 2.9))
             for msg in msgs:
                 log.write(msg.pack(mav), t_us=1_700_000_000_000_000 + t_ms * 1000)
 
@@ -285,6 +285,17 @@ def test_report_of_a_mirror_only_tlog_still_plots_estimates(tmp_path):
     rows = table_rows(report.summary_path.read_text())
     final = next(r for r in rows if r["quantity"].startswith("final inertia"))
     assert [float(x) for x in final["ours"].split()[0].split("/")] == pytest.approx(TRUTH, rel=2e-3)
+
+
+def test_an_unstable_recorded_flight_is_not_called_converged(tmp_path):
+    calm, wild = tmp_path / "calm.tlog", tmp_path / "wild.tlog"
+    _write_tlog(calm)
+    _write_tlog(wild, error=5.0)
+    report = build_report([], tlogs=[calm, wild], out=tmp_path / "out", log=lambda *_: None)
+    rows = table_rows(report.summary_path.read_text())
+    verdicts = {(r["run"], r["quantity"].split()[0]): r["verdict"] for r in rows}
+    assert verdicts[("calm.tlog", "worst")].startswith("yes") and verdicts[("calm.tlog", "inertia")].startswith("yes")
+    assert verdicts[("wild.tlog", "worst")].startswith("no") and verdicts[("wild.tlog", "inertia")].startswith("no")
 
 
 def test_an_unreadable_tlog_becomes_a_row_not_a_crash(tmp_path):

@@ -17,6 +17,7 @@ from sim.report import figures as F
 from sim.report import metrics as M
 
 NOT_AVAILABLE = "scenario not available"
+DIVERGED_RATE = 2.0  # rad/s: tracking error beyond this counts as diverged (as sim.scenarios.inertia_summary)
 DRIFT_SETTLE = 5.0   # s after the last excitation before drift is measured (the transient dies out)
 
 
@@ -544,6 +545,12 @@ def generic_spec(scenario: str) -> FigureSpec:
 def tlog_rows(name: str, tel) -> list[tuple[str, str, str, str]]:
     """(quantity, thesis, ours, verdict) rows for a recorded flight (no truth: against the final value)."""
     rows = []
+    peak = max((max(abs(x) for x in e) for e in tel.rate_errors), default=None)
+    unstable = peak is not None and not peak <= DIVERGED_RATE
+    if peak is not None:
+        rows.append(("worst rate tracking error |ω - ω_ref|", "small, a slight overshoot (fig. 5.14)",
+                     f"{num(peak)} rad/s", verdict(not unstable, f"<= {num(DIVERGED_RATE)} rad/s, the scenarios' "
+                                                                 "divergence threshold")))
     if tel.inertia:
         final = tel.inertia[-1][:3]
         start = M.departure_time(tel.inertia_t, [h[:3] for h in tel.inertia])
@@ -552,7 +559,8 @@ def tlog_rows(name: str, tel) -> list[tuple[str, str, str, str]]:
         w = worst(settle)
         rows.append(("inertia settles within 5 % of its final value (worst axis)", "≈ 40 s in flight (fig. 5.14)",
                      f"{num(w)} s after adaptation starts at t = {num(start)} s (x/y/z {nums(settle)} s)",
-                     verdict(w is not None and w <= 40.0, "<= 40 s")))
+                     "no (the flight looks unstable: see the tracking error)" if unstable
+                     else verdict(w is not None and w <= 40.0, "<= 40 s")))
         rows.append(("final inertia estimate Jxx/Jyy/Jzz", "5.6e-3/5.6e-3/8.9e-3 kg m² (Hummingbird, sec. 5.3.1)",
                      nums(final, "kg m²"), "n/a (another flight)"))
     else:

@@ -50,8 +50,18 @@ def plot(ax, t, y, **style):
 
 
 def save(fig, path) -> None:
-    fig.savefig(path, dpi=DPI)
+    """A PNG at 100 dpi, quantised to a 256-colour palette (Pillow comes with matplotlib): about a
+    third of the size of the RGBA file, indistinguishable for line plots."""
+    import io
+
+    from PIL import Image
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, dpi=DPI, format="png")
     plt.close(fig)
+    buffer.seek(0)
+    with Image.open(buffer) as image:
+        image.convert("RGB").quantize(colors=256, method=Image.Quantize.MEDIANCUT).save(path, optimize=True)
 
 
 def stacked(n: int, suptitle: str, sharex: bool = True, height: float | None = None):
