@@ -324,6 +324,13 @@ class FrameReader:
         """Bytes held, waiting for the rest of a frame."""
         return len(self._buf)
 
+    def discard(self) -> int:
+        """Drop the bytes held (the rest of a UDP datagram never comes); returns how many."""
+        n = len(self._buf)
+        if n:
+            self._drop(n)
+        return n
+
     def _drop(self, n: int) -> None:
         del self._buf[:n]
         self.bytes_dropped += n

@@ -10,23 +10,29 @@ Connection strings (validated here, before mavutil sees them)::
     DEVICE:BAUD         serial port, e.g. /dev/ttyUSB0:57600 (or DEVICE with ``baud=``)
 
 Port 0 is accepted for ``udpin``/``tcpin`` and binds an ephemeral port. Every link
-speaks MAVLink 2 with the ARC dialect. Signing is not set up here yet; when it is,
-it belongs in :func:`open_link` right after the connection is made
-(``conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=...)``).
+speaks MAVLink 2 with the ARC dialect. With ``signing_key`` every frame sent is signed
+and received frames are checked (:mod:`protocol.signing`). A link is *secure* (it may
+carry SETUP_SIGNING) when it is a serial port (a radio or USB cable in the user's hand),
+unless told otherwise. Serial links never block the caller: frames the port cannot take
+now are queued (up to ``SERIAL_QUEUE_BYTES``) and the rest dropped and counted, so a
+stalled radio cannot stall a control loop.
 """
 from __future__ import annotations
 
+import errno
 import os
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from os import PathLike
 
 from protocol.dialect import DIALECT_NAME, use_in_mavutil
 from protocol.tlog import TlogWriter
 
-__all__ = ["DEFAULT_BAUD", "Endpoint", "LinkError", "open_link", "parse_connection"]
+__all__ = ["DEFAULT_BAUD", "Endpoint", "LinkError", "SerialWriter", "open_link", "parse_connection"]
 
 DEFAULT_BAUD = 57600  # the thesis's XBee/UART radio
+SERIAL_QUEUE_BYTES = 2048  # a serial link holds at most this much not yet taken by the port
 _NETWORK_KINDS = ("udpin", "udpout", "udp", "tcp", "tcpin")
 _LISTENING = ("udpin", "tcpin")
 _HOST = re.compile(r"^[A-Za-z0-9](?:[A-Za-z0-9.\-_]*[A-Za-z0-9])?$")
@@ -119,6 +125,54 @@ def _log_to(conn, tlog: TlogWriter) -> None:
     conn.tlog = tlog
 
 
+class SerialWriter:
+    """Non-blocking writes to a serial port's file descriptor, whole frames or nothing.
+
+    Replaces ``mavserial.write`` (pyserial blocks, or spins with ``write_timeout=0``, when the
+    port's buffer is full). Bytes the port does not take now wait in a queue of at most
+    ``limit`` bytes, sent first on the next write or :meth:`flush`; a frame that does not fit
+    is dropped (``dropped`` counts them). An I/O error (the device is gone) is raised as OSError.
+    """
+
+    def __init__(self, fd: int, limit: int = SERIAL_QUEUE_BYTES) -> None:
+        self.fd = fd
+        self.limit = limit
+        self.pending = bytearray()
+        self.dropped = 0
+        self.bytes_written = 0
+        os.set_blocking(fd, False)
+
+    def _push(self, data) -> int:
+        try:
+            n = os.write(self.fd, data)
+        except BlockingIOError:
+            return 0
+        except OSError as e:
+            if e.errno in (errno.EAGAIN, errno.EINTR):
+                return 0
+            raise
+        self.bytes_written += n
+        return n
+
+    def flush(self) -> None:
+        if self.pending:
+            n = self._push(self.pending)
+            del self.pending[:n]
+
+    def __call__(self, buf) -> int:
+        self.flush()
+        if self.pending:
+            if len(self.pending) + len(buf) > self.limit:
+                self.dropped += 1
+                return 0
+            self.pending += buf
+            return len(buf)
+        n = self._push(buf)
+        if n < len(buf):
+            self.pending += memoryview(buf)[n:]
+        return len(buf)
+
+
 def open_link(
     conn: str,
     source_system: int,
@@ -127,6 +181,11 @@ def open_link(
     input: bool = True,  # noqa: A002 - mavutil's name
     tlog_path: str | PathLike | None = None,
     baud: int | None = None,
+    signing_key: bytes | None = None,
+    accept_unsigned: Callable[[int], bool] | None = None,
+    link_id: int = 0,
+    secure: bool | None = None,
+    tlog_append: bool = False,
 ):
     """Open a MAVLink 2 link with the ARC dialect; return the ``mavutil`` connection.
 
@@ -135,6 +194,12 @@ def open_link(
     closed with the link); bytes written directly (``conn.write``, the lean HIL
     codec) are not: log them with ``conn.tlog.write(frame)`` if wanted. Raises :class:`LinkError` for a
     malformed string or a link that cannot be opened.
+
+    With ``signing_key`` (32 bytes, see :func:`protocol.signing.resolve_key`) the link signs
+    what it sends and checks what it receives; ``accept_unsigned(msgid)`` says which frames may
+    arrive unsigned (default: RADIO_STATUS only); ``conn.signing_guard`` counts rejections.
+    ``conn.secure`` is ``secure``, or True for serial ports when not given. ``tlog_append``
+    adds to an existing tlog (a reopened link) instead of starting it afresh.
     """
     if not (1 <= source_system <= 255 and 0 <= source_component <= 255):
         raise LinkError(f"source system/component {source_system}/{source_component} outside 1..255 / 0..255")
@@ -154,7 +219,14 @@ def open_link(
     except Exception as e:  # OSError, serial.SerialException, ...
         raise LinkError(f"cannot open {conn!r}: {e}") from e
     link.endpoint = endpoint
-    # Signing goes here: link.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=...)
+    link.secure = (endpoint.kind == "serial") if secure is None else bool(secure)
+    link.signing_guard = None
+    if endpoint.kind == "serial" and link.fd is not None:
+        link.serial_writer = link.write = SerialWriter(link.fd)
+    if signing_key is not None:
+        from protocol.signing import attach
+
+        attach(link, signing_key, accept_unsigned=accept_unsigned, link_id=link_id)
     if tlog_path is not None:
-        _log_to(link, TlogWriter(tlog_path))
+        _log_to(link, TlogWriter(tlog_path, append=tlog_append))
     return link
