@@ -289,11 +289,14 @@ class OnboardCore:
                 self.alt_origin = fields[12]
 
         sup = self.supervisor
+        was_calibrating = sup.calibrating
         self._auto_pilot(t)
         self.airborne = (not self.test_stand) and self.thrust > 0.0 and (
             self.altitude > 0.05 or (self.altitude > 0.02 and self.climb_rate > 0.1))
         sup.update(t, dt, self.altitude, on_ground=not self.airborne and sup.mode == flight.LANDING
                    and self.altitude < 0.08)
+        if was_calibrating and not sup.calibrating:
+            self.statustext(mavlink.MAV_SEVERITY_INFO, f"ARC: calibration done, J {_fmt(self.mrac.estimate[:3])}")
 
         # ---- high level: w_des and collective thrust
         qw, qx, qy, qz = self.quat

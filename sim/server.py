@@ -177,6 +177,7 @@ class SimServer:
         self._truth_file = None
         self.log = log or (lambda text: print(text, file=sys.stderr, flush=True))
         self.transport = None
+        self.answer_timeout = 0.02  # s of wall time a real-time step waits for the autopilot's answer
         self.stats = {"actuator_frames": 0, "crc_errors": 0, "reconnects": 0}
 
     # --------------------------------------------------------------- messages out
@@ -358,21 +359,39 @@ class SimServer:
         return True
 
     def _realtime_loop(self) -> bool:
+        """Lockstep paced to the wall clock, as Gazebo paces PX4 SITL: each step waits for the
+        autopilot's answer to its HIL_SENSOR (at most ``answer_timeout`` s: a silent autopilot does
+        not stop the world, the vehicle flies on with the last controls), then sleeps until the
+        step's wall-clock time.  Stepping on the previous sample's controls instead would add a
+        sample of delay (and scheduling jitter) to the rate loop that lockstep runs never see."""
         transport = self.transport
         start = time.monotonic() - self.vehicle.time_us * 1e-6
+        answer_timeout = self.answer_timeout
         while not self._done():
             transport.send(self.sensor_frames())
+            got = 0
+            answer_deadline = time.monotonic() + answer_timeout
+            while got == 0:
+                remaining = answer_deadline - time.monotonic()
+                if remaining <= 0.0:
+                    self.stats["late_answers"] = self.stats.get("late_answers", 0) + 1
+                    break
+                data = transport.recv(remaining)
+                if data == b"":
+                    return False
+                if data:
+                    got = self._handle(data)
             self._step()
             deadline = start + self.vehicle.time_us * 1e-6
             while True:
                 remaining = deadline - time.monotonic()
-                data = transport.recv(max(0.0, remaining))
+                if remaining <= 0.0:
+                    break
+                data = transport.recv(remaining)
                 if data == b"":
                     return False
                 if data:
                     self._handle(data)
-                if remaining <= 0.0:
-                    break
             if time.monotonic() - deadline > 0.5:
                 start = time.monotonic() - self.vehicle.time_us * 1e-6  # we fell behind: do not sprint
         return True

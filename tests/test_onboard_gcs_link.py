@@ -65,3 +65,17 @@ def test_commands_arm_take_off_calibrate_and_land(live):
     assert send_command(live.gcs, TARGET, mavlink.MAV_CMD_NAV_LAND).result == mavlink.MAV_RESULT_ACCEPTED
     assert live.wait_for(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == 1, timeout=60) is not None
     assert send_command(live.gcs, TARGET, 31999).result == mavlink.MAV_RESULT_UNSUPPORTED
+
+
+def test_real_time_flight_learns_the_inertia_as_lockstep_does():
+    # GIVEN the simulator paced to the wall clock (the demo), not lockstep
+    with LiveRun("hummingbird", auto=True, realtime=True) as run:
+        calibrated = run.wait_for(lambda m: m.get_type() == "STATUSTEXT" and "calibration done" in m.text,
+                                  timeout=60)
+        inertia = run.wait_for(lambda m: m.get_type() == "ARC_INERTIA", timeout=5)
+        loop = run.wait_for(lambda m: m.get_type() == "ARC_RATE_LOOP", timeout=5)
+    # THEN the calibration finishes and the estimate is as good as in lockstep
+    assert calibrated is not None
+    for est, true in zip(inertia.inertia, (5.6e-3, 5.6e-3, 8.9e-3)):
+        assert est == pytest.approx(true, rel=0.05)
+    assert max(abs(m - r) for m, r in zip(loop.rate_meas, loop.rate_ref)) < 0.2
