@@ -296,7 +296,7 @@ class OnboardCore:
         sup.update(t, dt, self.altitude, on_ground=not self.airborne and sup.mode == flight.LANDING
                    and self.altitude < 0.08)
         if was_calibrating and not sup.calibrating:
-            self.statustext(mavlink.MAV_SEVERITY_INFO, f"ARC: calibration done, J {_fmt(self.mrac.estimate[:3])}")
+            self.statustext(mavlink.MAV_SEVERITY_INFO, "ARC: calibration done")  # the values: ARC_INERTIA
 
         # ---- high level: w_des and collective thrust
         qw, qx, qy, qz = self.quat
