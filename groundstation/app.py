@@ -183,6 +183,8 @@ class ArcGcsApp(App):
         self._param_rows: dict[str, tuple] = {}
         self._param_filter = ""
         self._log_sysid: int | None = None
+        self._shown: dict[str, tuple] = {}
+        self._params_label = ""
 
     # ------------------------------------------------------------ bindings
 
@@ -396,6 +398,13 @@ class ArcGcsApp(App):
         self.frames += 1
         self.redraw_s += time.perf_counter() - start
 
+    def _set(self, selector: str, text: Text) -> None:
+        """Update a Static only when what it shows changed (an update costs a layout pass)."""
+        key = (text.plain, tuple((span.start, span.end, str(span.style)) for span in text.spans))
+        if self._shown.get(selector) != key:
+            self._shown[selector] = key
+            self.query_one(selector, Static).update(text)
+
     def _plot_points(self, plot_id: str) -> int:
         try:
             width = self.query_one(plot_id).size.width
@@ -441,13 +450,13 @@ class ArcGcsApp(App):
                 text.append(f"{latest.action}: {latest.status}{pct}", style=style)
             if not v.alive(now):
                 text.append(" · no heartbeat", style="bold red")
-        self.query_one("#topbar", Static).update(text)
+        self._set("#topbar", text)
 
     def _draw_overview(self, view: views.OverviewView, data: dict) -> None:
         self.query_one("#estimates", Panel).show(render_lines(view.estimates, 6))
         for i in range(5):
             line = view.vehicle[i] if i < len(view.vehicle) else views.Line("", "")
-            self.query_one(f"#veh-{i}", Static).update(render_lines([line], 8))
+            self._set(f"#veh-{i}", render_lines([line], 8))
         cpu, bat = self.query_one("#cpu-trend", Sparkline), self.query_one("#battery-trend", Sparkline)
         if list(cpu.data or []) != view.cpu_trend:
             cpu.data = list(view.cpu_trend)
@@ -457,7 +466,7 @@ class ArcGcsApp(App):
         title = Text("Inertia estimates, kg·m²  ", style="bold")
         for label, style in zip(views.INERTIA_LABELS, J_STYLES):
             title.append(f"── {label} ", style=style)
-        self.query_one("#inertia-title", Static).update(title)
+        self._set("#inertia-title", title)
         if data:
             t, *cols = data["inertia"]
             ylim = limits([y for col in cols[:3] for y in col], floor=0.0, min_span=1e-3)
@@ -468,11 +477,11 @@ class ArcGcsApp(App):
         title = Text(f"{views.AXIS_NAMES[axis].title()} rate ({AXES[axis]}: next axis), rad/s  ", style="bold")
         for label, style in (("desired", "dim white"), ("reference", "bright_green"), ("measured", "bright_magenta")):
             title.append(f"── {label} ", style=style)
-        self.query_one("#rate-title", Static).update(title)
+        self._set("#rate-title", title)
         mtitle = Text("Mass estimate, kg  ", style="bold")
         mtitle.append("── mass ", style="bright_cyan")
         mtitle.append("── ±2σ", style="blue")
-        self.query_one("#mass-title", Static).update(mtitle)
+        self._set("#mass-title", mtitle)
         if not data:
             return
         t, *c = data["rates"]
@@ -516,8 +525,10 @@ class ArcGcsApp(App):
                         table.update_cell(name, key, new)
         self._param_rows = wanted
         status = data.get("status")
-        self.query_one(TabbedContent).get_tab("params").label = (
-            f"3 Params {data.get('received', 0)}/{data.get('count') or '?'}" if status == "fetching" else "3 Params")
+        label = f"3 Params {data.get('received', 0)}/{data.get('count') or '?'}" if status == "fetching" else "3 Params"
+        if label != self._params_label:
+            self._params_label = label
+            self.query_one(TabbedContent).get_tab("params").label = label
         self._show_param_help()
 
     def _selected_param(self) -> str | None:
@@ -548,7 +559,7 @@ class ArcGcsApp(App):
                     text.append("; " + ", ".join(f"{c}={label}" for c, label in d.choices))
             else:
                 text.append("not in the ARC parameter table")
-        self.query_one("#param-help", Static).update(text)
+        self._set("#param-help", text)
 
     # ------------------------------------------------------------ actions
 

@@ -24,7 +24,7 @@ from protocol.dialect import mavlink
 from protocol.param_server import ParamServer
 from protocol.params import PARAMS
 
-__all__ = ["FakeVehicle", "ReplayConnection", "TRUTH", "read_tlog", "synthetic_flight"]
+__all__ = ["FakeVehicle", "ReplayConnection", "TRUTH", "pack", "read_tlog", "synthetic_flight"]
 
 # The hummingbird's truth (sim/vehicles/hummingbird.toml), which the synthetic estimates approach.
 TRUTH = {"inertia": (5.6e-3, 5.6e-3, 8.9e-3), "mass": 0.298, "kn": 8.3929e-6}
@@ -37,6 +37,13 @@ PERIODS = {
 # (t, mode, armed) of the scripted flight; modes as HEARTBEAT.custom_mode
 _SCRIPT = ((0.0, 0, False), (1.0, 1, True), (2.0, 2, True), (4.0, 3, True))
 CALIBRATION = (5.0, 23.0)  # s, start and end of the calibration manoeuvre
+
+
+def pack(msg, mav) -> bytes:
+    """``msg`` framed by ``mav`` with the next sequence number (pymavlink only advances it in ``send``)."""
+    frame = bytes(msg.pack(mav))
+    mav.seq = (mav.seq + 1) % 256
+    return frame
 
 
 def _mode_at(t: float) -> tuple[int, bool]:
@@ -115,11 +122,11 @@ def synthetic_flight(
             msg = mav.arc_monitor_encode(t_ms, 0, 0.02, 0.08, 180.0, 0)
         elif name == "NAMED_VALUE_FLOAT":
             for label, value in (("ARC_JXX", jhat[0]), ("ARC_JYY", jhat[1]), ("ARC_JZZ", jhat[2])):
-                out.append((t, mav.named_value_float_encode(t_ms, label.encode(), value).pack(mav)))
+                out.append((t, pack(mav.named_value_float_encode(t_ms, label.encode(), value), mav)))
             msg = mav.named_value_float_encode(t_ms, b"ARC_MASS", mass)
         else:  # STATUSTEXT:text
             msg = mav.statustext_encode(mavlink.MAV_SEVERITY_INFO, name.partition(":")[2].encode())
-        out.append((t, bytes(msg.pack(mav))))
+        out.append((t, pack(msg, mav)))
     return out
 
 
@@ -233,7 +240,7 @@ class ReplayConnection:
             self.sent.append(msg)
             if self.vehicle is not None:
                 for answer in self.vehicle(msg):
-                    self._answers.append(bytes(answer.pack(self._vehicle_mav)))
+                    self._answers.append(pack(answer, self._vehicle_mav))
 
     def inject(self, frame: bytes) -> None:
         """Deliver ``frame`` next, ahead of the records."""
@@ -282,3 +289,39 @@ class ReplayConnection:
 
     def close(self) -> None:
         self.closed = True
+
+
+class FakeClock:
+    """A settable clock for deterministic ages and rates: ``clock.t`` is the time."""
+
+    def __init__(self, t: float = 0.0) -> None:
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def replayed_station(records=None, *, fetch_params: bool = True, vehicle=None, sysid: int = 1):
+    """A GroundStation that has taken ``records`` (default: a 30 s synthetic flight) in their own time.
+
+    Returns ``(station, clock)``; the clock stays at the last record's time (frozen), the link
+    thread is not started, and the fake vehicle answers what the station sends. For tests,
+    snapshots and screenshots.
+    """
+    from groundstation.session import GroundStation
+
+    records = synthetic_flight(30.0, sysid=sysid) if records is None else records
+    clock = FakeClock(records[0][0] if records else 0.0)
+    conn = ReplayConnection(records, speed=None, vehicle=vehicle or FakeVehicle(sysid), vehicle_sysid=sysid)
+    station = GroundStation(conn, clock=clock, heartbeat=False)
+    for t, _frame in records:
+        clock.t = t
+        station.pump(max_messages=1, timeout=0.0)
+    while not conn.finished:
+        station.pump(timeout=0.0)
+    if fetch_params and station.fleet.vehicles:
+        for sid in station.fleet.sysids:
+            station.fetch_params(sid)
+        for _ in range(3):
+            station.pump(timeout=0.0)
+    return station, clock

@@ -18,20 +18,21 @@ from protocol.params import ParamDef, validate
 __all__ = ["ChoiceScreen", "ConfirmScreen", "HelpScreen", "ParamEditScreen", "PathScreen", "PromptScreen"]
 
 MODAL_CSS = """
-& { align: center middle; }
-#dialog {
+ArcModal { align: center middle; }
+ArcModal #dialog {
     width: 66; max-width: 100%; height: auto; max-height: 100%;
     border: round $accent; background: $surface; padding: 0 1;
 }
-.title { text-style: bold; }
-.hint { color: $text-muted; }
-.error { color: $error; }
-Input { margin: 0; }
-OptionList { height: auto; max-height: 8; }
+ArcModal .title { text-style: bold; }
+ArcModal .hint { color: $text-muted; }
+ArcModal .error { color: $error; }
+ArcModal Input { margin: 0; }
+ArcModal OptionList { height: auto; max-height: 8; }
 """
 
 
-class _Modal(ModalScreen):
+class ArcModal(ModalScreen):
+    SCOPED_CSS = False
     DEFAULT_CSS = MODAL_CSS
     BINDINGS = [Binding("escape", "cancel", "Cancel")]
 
@@ -39,7 +40,7 @@ class _Modal(ModalScreen):
         self.dismiss(None)
 
 
-class ConfirmScreen(_Modal):
+class ConfirmScreen(ArcModal):
     """Ask yes/no; dismisses True or None."""
 
     BINDINGS = [Binding("y", "yes", "Yes"), Binding("n", "cancel", "No"), Binding("escape", "cancel", "No"),
@@ -58,7 +59,7 @@ class ConfirmScreen(_Modal):
         self.dismiss(True)
 
 
-class _ValidatedModal(_Modal):
+class _ValidatedModal(ArcModal):
     def on_input_submitted(self, event: Input.Submitted) -> None:
         event.stop()
         result = event.validation_result
@@ -99,7 +100,7 @@ class PromptScreen(_ValidatedModal):
         self.dismiss(self.arg.parse(text))
 
 
-class ChoiceScreen(_Modal):
+class ChoiceScreen(ArcModal):
     """Pick one of ``choices`` ((value, label)); dismisses the value or None."""
 
     def __init__(self, title: str, choices, current=None) -> None:
@@ -184,7 +185,7 @@ def _is_number(text: str) -> bool:
     return True
 
 
-class PathScreen(_Modal):
+class PathScreen(ArcModal):
     """Ask for a file path; dismisses the text or None."""
 
     def __init__(self, title: str, default: str) -> None:
@@ -204,12 +205,12 @@ class PathScreen(_Modal):
             self.dismiss(event.value.strip())
 
 
-class HelpScreen(_Modal):
+class HelpScreen(ArcModal):
     """Every key of the app, grouped; built from the bindings themselves."""
 
     DEFAULT_CSS = MODAL_CSS + """
-    #dialog { width: 80; height: 100%; }
-    VerticalScroll { height: 1fr; }
+    HelpScreen #dialog { width: 80; height: 100%; }
+    HelpScreen VerticalScroll { height: 1fr; }
     """
     BINDINGS = [Binding("escape,q,question_mark,f1", "cancel", "Close")]
 
