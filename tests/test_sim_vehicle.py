@@ -175,7 +175,7 @@ def test_gyro_noise_override():
     v = Vehicle(HB, gyro_noise=0.05, seed=1)
     xs = [v.sensors().gyro[0] for _ in range(5000)]
     assert np.std(xs) == pytest.approx(0.05, rel=0.05)
-    assert Vehicle(HB).sensors().gyro == (0.0, 0.0, 0.0)
+    assert Vehicle(HB, gyro_noise=0.0).sensors().gyro == (0.0, 0.0, 0.0)  # and 0 turns the file's noise off
 
 
 def test_rotational_only_is_a_test_stand():
