@@ -349,16 +349,21 @@ class ArcGcsApp(App):
             self.notify(f"link {'up' if event.up else 'down'}: {event.description}",
                         severity="information" if event.up else "warning")
 
+    def _stamp(self, t: float) -> Text:
+        """mm:ss.s since the first frame on the link."""
+        first = self.station.fleet.link.first_t
+        dt = max(0.0, t - (first if first is not None else self._t0))
+        return Text(f"{int(dt // 60):02d}:{dt % 60:04.1f}  ", style="dim")
+
     def _log(self, sysid: int, text: Text) -> None:
         if sysid != self.sysid:
             return
-        stamp = Text(f"{self.station.clock() - self._t0:8.1f}  ", style="dim")
-        self.query_one("#log", RichLog).write(stamp + text)
+        self.query_one("#log", RichLog).write(self._stamp(self.station.clock()) + text)
 
     def _log_status(self, entry: StatusText) -> None:
         if entry.sysid != self.sysid:
             return
-        line = Text(f"{entry.t - self._t0:8.1f}  ", style="dim")
+        line = self._stamp(entry.t)
         line.append(f"{entry.severity_name:<9}", style=SEVERITY_STYLES.get(entry.severity, ""))
         line.append(entry.text, style=SEVERITY_STYLES.get(entry.severity, ""))
         self.query_one("#log", RichLog).write(line)
@@ -406,26 +411,29 @@ class ArcGcsApp(App):
             self.query_one(selector, Static).update(text)
 
     def _plot_points(self, plot_id: str) -> int:
+        """Points worth drawing: two per column (braille), 0 while the plot has no size yet."""
         try:
-            width = self.query_one(plot_id).size.width
-        except Exception:  # noqa: BLE001 - not mounted yet
-            width = 80
-        return max(40, 2 * width)
+            return 2 * self.query_one(plot_id).size.width
+        except NoMatches:
+            return 0
 
     def _collect(self, tab: str, v: VehicleState | None) -> dict:
         """Copy what the visible tab draws out of the model (called with the lock held)."""
         if v is None:
             return {}
         if tab == "overview":
-            last = v.inertia_history.last
-            return {"inertia": v.inertia_history.columns(PLOT_WINDOW_S, self._plot_points("#inertia-plot")),
-                    "inertia_key": (v.sysid, last[0] if last else None, len(v.inertia_history))}
+            last, n = v.inertia_history.last, self._plot_points("#inertia-plot")
+            return {"inertia": v.inertia_history.columns(PLOT_WINDOW_S, n),
+                    "inertia_key": (v.sysid, last[0] if last else None, len(v.inertia_history), n)} if n else {}
         if tab == "tracking":
             last_r, last_m = v.rate_history.last, v.mass_history.last
-            return {"rates": v.rate_history.columns(RATE_WINDOW_S, self._plot_points("#rate-plot")),
-                    "rates_key": (v.sysid, self.axis, last_r[0] if last_r else None),
-                    "mass": v.mass_history.columns(PLOT_WINDOW_S, self._plot_points("#mass-plot")),
-                    "mass_key": (v.sysid, last_m[0] if last_m else None)}
+            n_r, n_m = self._plot_points("#rate-plot"), self._plot_points("#mass-plot")
+            if not (n_r and n_m):
+                return {}
+            return {"rates": v.rate_history.columns(RATE_WINDOW_S, n_r),
+                    "rates_key": (v.sysid, self.axis, last_r[0] if last_r else None, n_r),
+                    "mass": v.mass_history.columns(PLOT_WINDOW_S, n_m),
+                    "mass_key": (v.sysid, last_m[0] if last_m else None, n_m)}
         if tab == "params":
             p = v.params
             return {"rows": p.rows(self._param_filter), "status": p.fetch_status, "received": p.received,
