@@ -447,7 +447,7 @@ class OnboardNode:
         ok, reason = self.telemetry.set_interval(int(msgid) if msgid.is_integer() else msgid, interval)
         if ok:
             return mavlink.MAV_RESULT_ACCEPTED, None, ""
-        return mavlink.MAV_RESULT_DENIED, None, f"ARC: {reason}"
+        return mavlink.MAV_RESULT_DENIED, None, reason
 
     def _cmd_get_message_interval(self, params, msg):
         if self.telemetry is None or not math.isfinite(params[0]):

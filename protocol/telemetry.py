@@ -153,7 +153,7 @@ class TelemetryScheduler:
         if name is None:
             entry = mavlink.mavlink_map.get(int(msgid)) if float(msgid).is_integer() else None
             what = entry.msgname if entry is not None else f"message {msgid:g}"
-            return False, f"{what} is not a telemetry stream of this vehicle"
+            return False, f"{what}: not a telemetry stream here"
         if interval_us != interval_us or interval_us < -1 or (interval_us < 0 and interval_us != -1):
             return False, f"interval {interval_us:g} us: use -1 (off), 0 (default) or a positive interval"
         if interval_us == 0:
@@ -168,7 +168,7 @@ class TelemetryScheduler:
         budget = self.stream_budget if self.stream_budget is not None else UNBOUNDED_STREAM_BUDGET
         need = self.bytes_per_second(trial)
         if period > 0.0 and need > budget and need > self.bytes_per_second():
-            return False, f"{name} at {1.0 / period:g} Hz: {need:.0f} B/s over the {budget:.0f} B/s budget"
+            return False, f"{name} {1.0 / period:g} Hz: {need:.0f} B/s > budget {budget:.0f}"
         self.periods[name] = period
         self._earliest = 0.0  # recomputed at the next due()
         return True, ""

@@ -54,7 +54,7 @@ def test_set_message_interval_semantics():
     ok, reason = sched.set_interval(mavlink.MAVLINK_MSG_ID_ARC_RATE_LOOP, 1000)  # 1 kHz on a radio
     assert not ok and "budget" in reason
     ok, reason = sched.set_interval(mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, 100_000)
-    assert not ok and "GPS_RAW_INT is not a telemetry stream" in reason
+    assert not ok and "GPS_RAW_INT: not a telemetry stream" in reason
     assert not sched.set_interval(att, -5)[0]
     assert sched.interval_us(mavlink.MAVLINK_MSG_ID_GPS_RAW_INT) is None
     # on UDP the same 1 kHz request fits
