@@ -32,8 +32,12 @@ __all__ = ["ParamServer", "param_id_bytes"]
 
 
 def param_id_bytes(name: str) -> bytes:
-    """A parameter name as MAVLink's char[16] (NUL-padded, unterminated at 16 characters)."""
-    return name.encode("ascii")[:PARAM_ID_LEN]
+    """A parameter name as MAVLink's char[16] (NUL-padded, unterminated at 16 characters).
+
+    Names are ASCII; a name that came off the wire with other bytes (pymavlink decoded them with
+    replacement characters) is echoed as UTF-8, cut to 16 bytes, so a refusal can always be sent.
+    """
+    return name.encode("utf-8", "replace")[:PARAM_ID_LEN]
 
 
 class ParamServer:
