@@ -66,7 +66,12 @@ def render_lines(lines: list[views.Line], label_width: int = 8) -> Text:
 
 
 class CompactFormatter(NumericAxisFormatter):
-    """Tick labels in 3 significant digits (5.6e-03, 0.25, 120): fit the 8-column margin."""
+    """Tick labels in 3 significant digits (5.6e-03, 0.25, 120), few enough not to overlap."""
+
+    max_ticks = 8
+
+    def get_ticks_and_labels(self, min_, max_, max_ticks=8):
+        return super().get_ticks_and_labels(min_, max_, min(max_ticks, self.max_ticks))
 
     def get_labels_for_ticks(self, ticks):
         return [f"{t:.3g}" if abs(t) >= 1e-3 or t == 0 else f"{t:.1e}" for t in ticks]
@@ -100,7 +105,8 @@ class Plot(PlotWidget, can_focus=False):
         self.margin_top = 0
         self.margin_bottom = 2
         self.margin_left = 9
-        self.set_y_formatter(CompactFormatter())
+        self.y_ticks = CompactFormatter()
+        self.set_y_formatter(self.y_ticks)
 
     def show(self, key, x, series, ylim: tuple[float, float] | None = None) -> None:
         """Plot ``series`` [(ys, style)] against ``x`` unless ``key`` says nothing changed."""
@@ -110,6 +116,8 @@ class Plot(PlotWidget, can_focus=False):
         self.clear()
         if len(x) < 2:
             return
+        rows = self.size.height - self.margin_top - self.margin_bottom - 2  # inside the axis box
+        self.y_ticks.max_ticks = max(2, rows // 2 + 1)  # a label every other row at most
         if ylim is not None:
             self.set_ylimits(*ylim)
         for ys, style in series:
