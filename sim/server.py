@@ -250,7 +250,7 @@ class SimServer:
         cells[0] = min(65534, int(volts * 1000.0))  # all cells in the first field, as PX4 SITL does
         return hil_codec.encode_battery_status(
             self._next_seq(), SIM_SYSID, SIM_COMPID, 0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO,
-            2500, cells, int(v.battery_current * 100.0), -1, -1, int(round(v.battery_remaining)))
+            2500, cells, int(v.battery_current * 100.0), -1, -1, int(round(100.0 * v.battery_remaining)))  # 0..1 -> %
 
     # --------------------------------------------------------------- messages in
     def _handle(self, data: bytes) -> int:
