@@ -97,6 +97,7 @@ def test_vehicle_rests_on_the_ground_then_hover_controls_lift_and_hold_it(sim_pr
     ap.heartbeat()
     alt = None
     rpm = None
+    battery = None
     for k in range(3000):
         fields, others = ap.next_sample()
         for msg in others:
@@ -104,6 +105,8 @@ def test_vehicle_rests_on_the_ground_then_hover_controls_lift_and_hold_it(sim_pr
                 alt = msg.alt / 1000.0
             elif msg.get_type() == "ESC_STATUS":
                 rpm = list(msg.rpm)
+            elif msg.get_type() == "BATTERY_STATUS":
+                battery = msg
         if k < 1000:
             controls = [0.0] * 4
             if k == 999:
@@ -113,6 +116,8 @@ def test_vehicle_rests_on_the_ground_then_hover_controls_lift_and_hold_it(sim_pr
             controls = [c * 1.02 for c in hover]  # slightly more than hover: climbs slowly
         ap.actuate(fields[0], controls)
     assert alt > 0.05
+    assert 95 <= battery.battery_remaining <= 100          # percent, a fresh pack
+    assert 11.0 < battery.voltages[0] / 1000.0 < 12.7      # 3S under load
     # ESC_STATUS reports the rotor speeds, with the motor gain (0.9) applied by the motors.
     expected_rpm = hover[0] * 1.02 * 1000.0 * 0.9 * 60 / (2 * math.pi)
     assert rpm[0] == pytest.approx(expected_rpm, rel=0.02)
