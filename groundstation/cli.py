@@ -340,7 +340,8 @@ def run_tui(args) -> int:
                 records, description = read_tlog(args.replay), f"replay of {args.replay}"
             except OSError as e:
                 raise Failure(f"cannot read {args.replay}: {e}", USAGE) from None
-        conn = ReplayConnection(records, speed=args.speed if args.speed > 0 else None, vehicle=FakeVehicle(),
+        stand_in = FakeVehicle() if args.replay == "synthetic" else None  # a recording answers nothing
+        conn = ReplayConnection(records, speed=args.speed if args.speed > 0 else None, vehicle=stand_in,
                                 description=description)
         station = GroundStation(conn)
     else:

@@ -129,7 +129,10 @@ def _link(v: VehicleState | None, link: LinkStats, now: float, signing: bool) ->
     load = link.load_pct(now)
     capacity = f" of {fmt_si(link.capacity_bps, 'B/s')} ({load:.0f} %)" if load is not None else ""
     rejected = v.signing_rejected if v is not None else 0
-    sign = "signed" if signing else "unsigned"
+    if link.signed:  # frames that arrived with a valid signature
+        sign = f"signed {100.0 * link.signed / max(1, link.received):.0f} %"
+    else:
+        sign = "signing on" if signing else "unsigned"
     if rejected:
         sign += f", {rejected} rejected"
     return [
