@@ -45,11 +45,12 @@ SHOWN_ACTIONS = ("arm", "takeoff", "calibrate", "land")  # in the footer; the he
 
 
 class StationEvent(Message):
-    """A discrete event from the link thread (StatusText, ParamEvent, CommandEvent, ...)."""
+    """A discrete event from a link thread (StatusText, ParamEvent, CommandEvent, ...); ``link`` is its index."""
 
-    def __init__(self, event) -> None:
+    def __init__(self, event, link: int = 0) -> None:
         super().__init__()
         self.event = event
+        self.link = link
 
 
 def render_lines(lines: list[views.Line], label_width: int = 8) -> Text:
@@ -140,7 +141,8 @@ class Panel(Static):
 
 
 class ArcGcsApp(App):
-    """``ArcGcsApp(station)``; ``station`` is a GroundStation (started here unless ``start_link`` is False)."""
+    """``ArcGcsApp(station)``: a GroundStation, or a list of them (several links), started here unless
+    ``start_link`` is False. A vehicle is (link index, system id); ``v`` cycles through all of them."""
 
     TITLE = "ARC ground station"
     CSS = """
@@ -169,7 +171,7 @@ class ArcGcsApp(App):
 
     def __init__(
         self,
-        station: GroundStation,
+        station: GroundStation | list[GroundStation],
         *,
         redraw_hz: float = 10.0,
         start_link: bool = True,
@@ -177,7 +179,8 @@ class ArcGcsApp(App):
         blink: bool = True,
     ) -> None:
         super().__init__()
-        self.station = station
+        self.stations = list(station) if isinstance(station, (list, tuple)) else [station]
+        self.link = 0             # index of the selected vehicle's link
         self.redraw_hz = redraw_hz
         self.start_link = start_link
         self.auto_fetch = fetch_params
@@ -187,10 +190,10 @@ class ArcGcsApp(App):
         self.frames = 0           # redraws done (the benchmark counts them)
         self.redraw_s = 0.0       # time spent redrawing
         self.events_seen = 0
-        self._t0 = station.clock()
+        self._t0 = self.stations[0].clock()
         self._param_rows: dict[str, tuple] = {}
         self._param_filter = ""
-        self._log_sysid: int | None = None
+        self._log_sysid: tuple[int, int] | None = None
         self._shown: dict[str, tuple] = {}
         self._params_label = ""
 
@@ -256,8 +259,10 @@ class ArcGcsApp(App):
         yield SystemCommand("Load parameters", "Read a parameter file and send its values", self.action_param_load)
         yield SystemCommand("Revert parameters to defaults", "Set every parameter to its default",
                             self.action_param_revert_all)
-        for sysid in self.station.fleet.sysids:
-            yield SystemCommand(f"Select vehicle {sysid}", f"Show vehicle {sysid}", partial(self.select_vehicle, sysid))
+        for link, sysid in self.targets():
+            where = f" on {self.stations[link].description}" if len(self.stations) > 1 else ""
+            yield SystemCommand(f"Select vehicle {sysid}{where}", f"Show vehicle {sysid}{where}",
+                                partial(self.select_vehicle, sysid, link))
 
     # ------------------------------------------------------------ layout
 
@@ -301,35 +306,56 @@ class ArcGcsApp(App):
         if not self.blink:
             for widget in self.query(Input):
                 widget.cursor_blink = False
-        self.station.listeners.append(self._from_link)
-        with self.station.lock:
-            first = self.station.fleet.first()
-        if first is not None:
-            self.select_vehicle(first.sysid)
+        self._listeners = []
+        for i, station in enumerate(self.stations):
+            listener = partial(self._from_link, link=i)
+            self._listeners.append((station, listener))
+            station.listeners.append(listener)
+        targets = self.targets()
+        if targets:
+            self.select_vehicle(targets[0][1], targets[0][0])
         if self.start_link:
-            self.station.start()
+            for station in self.stations:
+                station.start()
         self.redraw()
         self.set_interval(1.0 / self.redraw_hz, self.redraw)
 
     def on_unmount(self) -> None:
-        if self._from_link in self.station.listeners:
-            self.station.listeners.remove(self._from_link)
+        for station, listener in self._listeners:
+            if listener in station.listeners:
+                station.listeners.remove(listener)
 
     # ------------------------------------------------------------ link events
 
-    def _from_link(self, event) -> None:
-        self.post_message(StationEvent(event))  # called in the link thread: post_message is thread-safe
+    @property
+    def station(self) -> GroundStation:
+        """The station (link) of the selected vehicle."""
+        return self.stations[self.link]
+
+    def targets(self) -> list[tuple[int, int]]:
+        """Every vehicle seen, as (link index, system id)."""
+        out = []
+        for i, station in enumerate(self.stations):
+            with station.lock:
+                out += [(i, sysid) for sysid in station.fleet.sysids]
+        return out
+
+    def _from_link(self, event, link: int = 0) -> None:
+        self.post_message(StationEvent(event, link))  # called in a link thread: post_message is thread-safe
 
     def on_station_event(self, message: StationEvent) -> None:
         self.events_seen += 1
         event = message.event
         if isinstance(event, VehicleAdded):
             if self.sysid is None:
-                self.select_vehicle(event.sysid)
+                self.select_vehicle(event.sysid, message.link)
             if self.auto_fetch:
-                self.station.fetch_params(event.sysid)
-            if len(self.station.fleet.vehicles) > 1:
+                self.stations[message.link].fetch_params(event.sysid)
+            if len(self.targets()) > 1:
                 self.notify(f"vehicle {event.sysid} seen: v switches vehicles", title="Vehicles")
+            return
+        if message.link != self.link:
+            return  # about a vehicle on another link: shown when that vehicle is selected
         elif isinstance(event, StatusText):
             self._log_status(event)
             if event.severity <= 4 and event.sysid == self.sysid:
@@ -398,7 +424,9 @@ class ArcGcsApp(App):
             v = self.vehicle
             fleet = self.station.fleet
             view = views.overview(v, fleet.link, now, axis=self.axis, signing=self.station.signing,
-                                  n_vehicles=len(fleet.vehicles))
+                                  n_vehicles=sum(len(st.fleet.vehicles) for st in self.stations))
+            if len(self.stations) > 1 and v is not None:
+                view.title += f" on {self.station.description}"
             data = self._collect(tab, v)
         with self.batch_update():
             self._draw_topbar(v, view, now)
@@ -579,10 +607,13 @@ class ArcGcsApp(App):
 
     # ------------------------------------------------------------ actions
 
-    def select_vehicle(self, sysid: int) -> None:
+    def select_vehicle(self, sysid: int, link: int | None = None) -> None:
+        if link is not None:
+            self.link = link
         self.sysid = sysid
-        if self._log_sysid != sysid:
-            self._log_sysid = sysid
+        self._shown.clear()
+        if self._log_sysid != (self.link, sysid):
+            self._log_sysid = (self.link, sysid)
             log = self.query_one("#log", RichLog)
             log.clear()
             v = self.station.fleet.vehicles.get(sysid)
@@ -592,13 +623,14 @@ class ArcGcsApp(App):
         self.query_one("#param-table", DataTable).clear()
 
     def action_next_vehicle(self) -> None:
-        ids = self.station.fleet.sysids
-        if not ids:
+        targets = self.targets()
+        if not targets:
             self.notify("no vehicle yet", severity="warning")
             return
-        nxt = ids[(ids.index(self.sysid) + 1) % len(ids)] if self.sysid in ids else ids[0]
-        self.select_vehicle(nxt)
-        self.notify(f"vehicle {nxt}")
+        here = (self.link, self.sysid)
+        link, sysid = targets[(targets.index(here) + 1) % len(targets)] if here in targets else targets[0]
+        self.select_vehicle(sysid, link)
+        self.notify(f"vehicle {sysid}" + (f" on {self.station.description}" if len(self.stations) > 1 else ""))
 
     def action_next_axis(self) -> None:
         self.axis = (self.axis + 1) % 3

@@ -1,6 +1,6 @@
 """arc-gcs: the ARC ground station, as a TUI or as headless commands on the same client code.
 
-    arc-gcs [CONNECTION]                                   the TUI (default udpin:0.0.0.0:14550)
+    arc-gcs [CONNECTION ...]                               the TUI (default udpin:0.0.0.0:14550; several links)
     arc-gcs [CONNECTION] param list [--filter TEXT]|get NAME|set NAME VALUE|save FILE|load FILE|defaults
     arc-gcs [CONNECTION] cmd arm|disarm|takeoff [ALT]|land|calibrate [--wait]|stop-calibration|reset
                              |controller NAME
@@ -43,7 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
                                  usage="arc-gcs [options] [CONNECTION] [param ... | cmd ... | watch ... | tui]",
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog="\n".join(__doc__.splitlines()[2:]))
-    ap.add_argument("--connection", default=DEFAULT_CONNECTION, help=argparse.SUPPRESS)
+    ap.add_argument("--connection", action="append", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--sysid", type=int, default=None, help="target vehicle system id (default: the first seen)")
     ap.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for a vehicle or an answer (10)")
     ap.add_argument("--tlog", default=None, help="tlog file for this run (default: a new file in the log directory)")
@@ -100,25 +100,23 @@ def split_connection(argv: list[str]) -> list[str]:
             out.append(word)
             i += 1
             continue
-        if word not in SUBCOMMANDS:
-            out += ["--connection", word]
-            out += argv[i + 1:]
-        else:
-            out += argv[i:]
-        return out
+        if word in SUBCOMMANDS:
+            return out + argv[i:]
+        out += ["--connection", word]  # one or more connections before the sub-command
+        i += 1
     return out
 
 
 # ---------------------------------------------------------------- helpers
 
 
-def _open(args, station_cls=None):
+def _open(args, connection: str | None = None):
     from groundstation.session import GroundStation
     from protocol.links import LinkError
 
     tlog = False if args.no_tlog else (args.tlog or True)
     try:
-        return (station_cls or GroundStation)(args.connection, tlog=tlog)
+        return GroundStation(connection or args.connection[0], tlog=tlog)
     except LinkError as e:
         raise Failure(str(e), USAGE) from None
 
@@ -343,15 +341,26 @@ def run_tui(args) -> int:
         stand_in = FakeVehicle() if args.replay == "synthetic" else None  # a recording answers nothing
         conn = ReplayConnection(records, speed=args.speed if args.speed > 0 else None, vehicle=stand_in,
                                 description=description)
-        station = GroundStation(conn)
+        stations = [GroundStation(conn)]
     else:
-        station = _open(args)
+        if args.tlog and len(args.connection) > 1:
+            raise Failure("--tlog names one file: with several links use the default log directory", USAGE)
+        stations = []
+        try:
+            for connection in args.connection:
+                stations.append(_open(args, connection))
+        except Failure:
+            for station in stations:
+                station.stop()
+            raise
     try:
-        ArcGcsApp(station).run()
+        ArcGcsApp(stations).run()
     finally:
-        station.stop()
-    if station.tlog_path is not None:
-        print(f"arc-gcs: tlog written to {station.tlog_path}", file=sys.stderr)
+        for station in stations:
+            station.stop()
+    for station in stations:
+        if station.tlog_path is not None:
+            print(f"arc-gcs: tlog written to {station.tlog_path}", file=sys.stderr)
     return OK
 
 
@@ -359,9 +368,12 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(split_connection(argv))
+    args.connection = args.connection or [DEFAULT_CONNECTION]
     try:
         if args.command in (None, "tui"):
             return run_tui(args)
+        if len(args.connection) > 1:
+            raise Failure(f"{args.command} takes one connection, got {len(args.connection)}", USAGE)
         station = _open(args).start()
         try:
             if args.command == "param":

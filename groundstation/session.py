@@ -37,12 +37,16 @@ class LinkEvent:
 
 
 def default_tlog_path(now: float | None = None) -> Path:
-    """``$ARC_GCS_LOG_DIR`` (default ``~/.local/state/arc/tlogs``)/arc-gcs-YYYYmmdd-HHMMSS.tlog."""
+    """``$ARC_GCS_LOG_DIR`` (default ``~/.local/state/arc/tlogs``)/arc-gcs-YYYYmmdd-HHMMSS[-N].tlog, a new file."""
     base = os.environ.get("ARC_GCS_LOG_DIR") or os.path.join(
         os.environ.get("XDG_STATE_HOME") or os.path.expanduser("~/.local/state"), "arc", "tlogs"
     )
     stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(now))
-    return Path(base) / f"arc-gcs-{stamp}.tlog"
+    path, n = Path(base) / f"arc-gcs-{stamp}.tlog", 1
+    while path.exists():  # two links (or two runs) in the same second
+        n += 1
+        path = Path(base) / f"arc-gcs-{stamp}-{n}.tlog"
+    return path
 
 
 class GroundStation:

@@ -243,6 +243,26 @@ def test_v_switches_between_vehicles():
     run(go())
 
 
+def test_several_links_each_vehicle_is_commanded_on_its_own_link():
+    # GIVEN two links, each with a vehicle that calls itself system 1
+    (a, _), (b, _) = replayed_station(), replayed_station(synthetic_flight(10.0, seed=3))
+
+    async def go():
+        app = ArcGcsApp([a, b], blink=False)
+        async with app.run_test(size=(80, 24)) as pilot:
+            await pilot.pause(0.2)
+            assert app.targets() == [(0, 1), (1, 1)] and app.link == 0
+            await pilot.press("v")
+            await pilot.pause(0.2)
+            assert (app.link, app.sysid) == (1, 1)
+            assert "on replay" in text_of(app.query_one("#topbar"))
+            await pilot.press("l")  # land: goes out on the second link only
+            assert await until(pilot, lambda: len(sent(b, "COMMAND_LONG")) == 1)
+            assert sent(a, "COMMAND_LONG") == []
+
+    run(go())
+
+
 def test_q_quits():
     async def go():
         app, _ = make_app()

@@ -79,6 +79,13 @@ def test_connection_is_optional_before_the_subcommand():
     assert cli.split_connection(["--sysid", "2", "tcp:h:1", "cmd", "arm"]) == ["--sysid", "2", "--connection",
                                                                              "tcp:h:1", "cmd", "arm"]
     assert cli.split_connection(["/dev/ttyUSB0:57600"]) == ["--connection", "/dev/ttyUSB0:57600"]
+    assert cli.split_connection(["udpin:0.0.0.0:1", "udpin:0.0.0.0:2"]) == [
+        "--connection", "udpin:0.0.0.0:1", "--connection", "udpin:0.0.0.0:2"]
+
+
+def test_headless_commands_take_one_connection(capsys):
+    assert cli.main(["udpin:127.0.0.1:1", "udpin:127.0.0.1:2", "--no-tlog", "cmd", "arm"]) == 2
+    assert "one connection" in capsys.readouterr().err
 
 
 def test_param_set_get_and_list(vehicle, capsys):
