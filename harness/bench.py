@@ -13,8 +13,9 @@ Keys of the JSON object (times in microseconds, medians and 99th percentiles):
   sim_step_us                Vehicle.step (motors, RK4, battery) + Vehicle.sensors at 1 kHz (sim.bench)
   sim_server_step_us         the simulator's whole step without the socket (frames in and out)
   lockstep_rtf_1khz          simulated s per wall s, arc-sim + arc-onboard as two processes over loopback
-  lockstep_rtf_250hz         MAVLink in lockstep, the case3 setup (harness.lockstep; steady state, best of
-                             --repeat runs; the *_detail keys give every run and the end-to-end figure)
+  lockstep_rtf_250hz         MAVLink in lockstep, the case3 setup (harness.lockstep; steady state, both
+                             processes on one core, best of --repeat runs; the *_detail keys give every
+                             run, the unpinned runs and the end-to-end figure)
   gcs_ingest_msgs_per_s      groundstation.bench.measure_ingest (the GCS model and TUI redraw), or null
   batch_vehicle_steps_per_s  vectorised plant + controller, 1000 vehicles (harness.sweep.measure_batch)
   onboard_rss_mb             resident memory of the onboard process during the 1 kHz lockstep run
@@ -96,10 +97,11 @@ def measure_onboard(quick: bool) -> dict:
     n = 3000 if quick else 30000
     out = {"onboard_step_us": _compact(bench_hot.measure_step(n)),
            "onboard_cycle_us": _compact(bench_hot.measure_cycle(n))}
-    composite = _optional("onboard.composite", "CompositeAdaptation")
-    if composite is None:
+    import onboard.core
+
+    if "CompositeMRAC" not in vars(onboard.core):
         out["onboard_step_composite_us"] = None
-        out["onboard_step_composite_note"] = "composite adaptation (ARC_CTRL = 2) is not implemented yet"
+        out["onboard_step_composite_note"] = "composite adaptation (ARC_CTRL = 2) is not in the control cycle yet"
     else:
         out["onboard_step_composite_us"] = _compact(bench_hot.measure_step(n, params={"ARC_CTRL": 2}))
     return out
@@ -114,24 +116,29 @@ def measure_sim(quick: bool) -> dict:
 
 
 def measure_lockstep(quick: bool, repeat: int, progress: bool) -> dict:
+    """Both processes pinned to one core (the headline, see harness.lockstep) and, in full mode, unpinned too."""
     from harness.lockstep import run_lockstep
 
     out = {}
     duration = {1000.0: 4.0 if quick else 30.0, 250.0: 8.0 if quick else 60.0}
     for rate, key in ((1000.0, "lockstep_rtf_1khz"), (250.0, "lockstep_rtf_250hz")):
-        runs = []
-        for _ in range(1 if quick else repeat):
-            runs.append(run_lockstep("case3", rate_hz=rate, duration=duration[rate]))
+        runs = [run_lockstep("case3", rate_hz=rate, duration=duration[rate], same_core=True)
+                for _ in range(1 if quick else repeat)]
+        free = [] if quick else [run_lockstep("case3", rate_hz=rate, duration=duration[rate], same_core=False)
+                                 for _ in range(repeat)]
         best = max(runs, key=lambda r: r["rtf"])
         out[key] = best["rtf"]
         out[key + "_detail"] = {
+            "scenario": "case3", "rate_hz": rate, "same_core": best["same_core"],
             "runs_rtf": [r["rtf"] for r in runs], "median_rtf": statistics.median(r["rtf"] for r in runs),
+            "unpinned_runs_rtf": [r["rtf"] for r in free],
             "rtf_end_to_end": best["rtf_end_to_end"], "step_us": best["step_us"], "sim_time_s": best["sim_time_s"],
-            "wall_time_s": best["wall_time_s"], "scenario": "case3", "rate_hz": rate,
+            "wall_time_s": best["wall_time_s"],
         }
         if rate == 1000.0:
-            out["onboard_rss_mb"] = max(r["onboard_rss_mb"] for r in runs if r["onboard_rss_mb"] is not None)
-            out["sim_rss_mb"] = max(r["sim_rss_mb"] for r in runs if r["sim_rss_mb"] is not None)
+            every = runs + free
+            out["onboard_rss_mb"] = max(r["onboard_rss_mb"] for r in every if r["onboard_rss_mb"] is not None)
+            out["sim_rss_mb"] = max(r["sim_rss_mb"] for r in every if r["sim_rss_mb"] is not None)
     return out
 
 
@@ -196,7 +203,7 @@ def run(quick: bool = False, repeat: int = 3, only=None, soak: float | None = No
         from harness.lockstep import run_lockstep, soak_figures
 
         bar = _progress_bar(soak) if progress else None
-        result = run_lockstep("case3", duration=soak, rss_period=1.0, progress=bar)
+        result = run_lockstep("case3", duration=soak, rss_period=1.0, progress=bar, same_core=True)
         if bar is not None:
             bar.close()
         out["soak"] = soak_figures(result)

@@ -11,11 +11,7 @@ this process listens on the GCS link like a ground station.  What it measures:
 * the resident memory of both processes (psutil), sampled every ``rss_period`` wall seconds,
   reported by vehicle time, so that a soak can compare the first minute with the end.
 
-``same_core=True`` pins both processes to one CPU (the least busy one, ``os.sched_setaffinity``).
-In lockstep the two never run at the same time (each waits for the other's frame), so a second
-core buys nothing, while every hand-over between two cores is a cross-CPU wake-up; on this
-2-core KVM machine that costs ~40 us per step (measured: 140 us per step unpinned, 100 us pinned,
-case3 at 1 kHz), more than the whole simulator step.
+``same_core=True`` pins both processes to one CPU (the least busy one): see ``sim.affinity``.
 """
 
 from __future__ import annotations
@@ -33,6 +29,7 @@ import tempfile
 import time
 
 from protocol import hil_codec
+from sim.affinity import least_busy_cpu, pin_processes
 from sim.cli import resolve_vehicle
 from sim.scenario_run import free_port, onboard_command, sim_command
 from sim.scenarios import SCENARIOS
@@ -72,39 +69,6 @@ def _slope(points):
     return sxy / sxx if sxx > 0 else float("nan")
 
 
-def least_busy_cpu(interval: float = 0.2) -> int | None:
-    """The CPU (of this process's affinity) with the most idle time over ``interval`` s (Linux /proc/stat)."""
-    def idle():
-        out = {}
-        with open("/proc/stat") as f:
-            for line in f:
-                if line.startswith("cpu") and line[3].isdigit():
-                    parts = line.split()
-                    out[int(parts[0][3:])] = int(parts[4]) + int(parts[5])
-        return out
-
-    try:
-        allowed = os.sched_getaffinity(0)
-        a = idle()
-        time.sleep(interval)
-        b = idle()
-    except (OSError, AttributeError, ValueError, IndexError):
-        return None
-    candidates = [c for c in b if c in allowed and c in a]
-    return max(candidates, key=lambda c: b[c] - a[c]) if candidates else None
-
-
-def _pin(pids, cpu) -> bool:
-    if cpu is None:
-        return False
-    try:
-        for pid in pids:
-            os.sched_setaffinity(pid, {cpu})
-        return True
-    except (OSError, AttributeError):
-        return False
-
-
 def run_lockstep(scenario: str = "case3", *, rate_hz: float | None = None, duration: float = 20.0, seed: int = 0,
                  rss_period: float = 0.5, wall_timeout: float | None = None, keep_dir: str | None = None,
                  progress=None, same_core: bool = False) -> dict:
@@ -137,7 +101,7 @@ def run_lockstep(scenario: str = "case3", *, rate_hz: float | None = None, durat
     onboard = subprocess.Popen(onboard_command(sc, vehicle_path, port, gcs_port, state_dir, dict(sc.params)),
                                stdout=logs["onboard"], stderr=subprocess.STDOUT, env=env)
     cpu = least_busy_cpu() if same_core else None
-    pinned = _pin((sim.pid, onboard.pid), cpu)
+    pinned = pin_processes((sim.pid, onboard.pid), cpu)
     next_rss = started
     last_t = 0.0
     try:
