@@ -186,7 +186,7 @@ def reference_battery_frame(server):
     cells[0] = min(65534, int(v.battery_voltage * 1000.0))
     msg = mavlink.MAVLink_battery_status_message(
         0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 2500, cells,
-        int(v.battery_current * 100.0), -1, -1, int(round(v.battery_remaining)))
+        int(v.battery_current * 100.0), -1, -1, int(round(100.0 * v.battery_remaining)))  # percent (46eba88)
     return reference_pack(server, msg)
 
 
