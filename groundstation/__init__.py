@@ -1,1 +1,14 @@
-"""ARC groundstation package."""
+"""ARC ground station: a vehicle-state model fed by MAVLink, a Textual TUI on it, and a scriptable CLI.
+
+Without Textual (usable from scripts and tests):
+
+- ``groundstation.model``: ``Fleet`` / ``VehicleState`` / ``LinkStats`` (one model per system id)
+- ``groundstation.params``: ``ParamSync`` (fetch with gap-filling, validated edits, files)
+- ``groundstation.commands``: ``ACTIONS`` (the command registry) and ``CommandTracker``
+- ``groundstation.session``: ``GroundStation`` (one link, its reader thread, tlog, actions)
+- ``groundstation.views``: what the screens and ``arc-gcs watch`` show
+- ``groundstation.replay``: synthetic and recorded telemetry, ``ReplayConnection``, ``FakeVehicle``
+- ``groundstation.cli`` (``arc-gcs``), ``groundstation.demo`` (``arc-demo``), ``groundstation.bench``
+
+With Textual: ``groundstation.app`` (``ArcGcsApp``) and ``groundstation.screens`` (its dialogs).
+"""

@@ -68,7 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("cmd", help="send a command and wait for its COMMAND_ACK")
     csub = c.add_subparsers(dest="cmd_name", required=True)
     for act in ACTIONS:
-        cp = csub.add_parser(act.id, help=act.help)
+        cp = csub.add_parser(act.id, help=act.help.replace(" (asks first)", ""))
         for arg in act.args:
             if arg.choices:
                 cp.add_argument(arg.name, help=" | ".join(label for _, label in arg.choices) + " or its number")
