@@ -379,12 +379,20 @@ class VehicleState:
         kind = msg.get_type()
         self.counts[kind] = self.counts.get(kind, 0) + 1
         t_ms = getattr(msg, "time_boot_ms", None)
-        if t_ms is not None and kind != "PARAM_VALUE":
-            self.t_vehicle = t_ms * 1e-3
+        if t_ms is not None:
+            t = t_ms * 1e-3
+            if t < self.t_vehicle - 1.0:  # the vehicle restarted: its clock began again
+                self._restarted()
+            self.t_vehicle = t
         handler = _HANDLERS.get(kind)
         if handler is not None:
             return handler(self, msg, now) or []
         return []
+
+    def _restarted(self) -> None:
+        for series in (self.cpu_history, self.battery_history, self.inertia_history, self.mass_history,
+                       self.rate_history):
+            series.data.clear()
 
     def _heartbeat(self, msg, now: float):
         self.heartbeat_t = now

@@ -203,3 +203,12 @@ def test_model_session_and_cli_do_not_import_textual():
     code = ("import sys, groundstation.model, groundstation.session, groundstation.views, groundstation.cli, "
             "groundstation.replay, groundstation.demo; assert 'textual' not in sys.modules, 'textual imported'")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_a_vehicle_restart_starts_the_series_again():
+    mav, fleet = encoder(), Fleet()
+    feed(fleet, [mav.arc_mass_encode(t_ms, 0.3, 1e-4, 8e-6, 3.0, 0, 1) for t_ms in range(0, 20000, 100)], mav)
+    v = fleet.vehicles[1]
+    assert len(v.mass_history) == 200
+    feed(fleet, [mav.arc_mass_encode(50, 0.9, 1e-2, 8e-6, 3.0, 0, 1)], mav, t0=30.0)  # boot time from 0 again
+    assert [s[:2] for s in v.mass_history.data] == [(0.05, pytest.approx(0.9))]
