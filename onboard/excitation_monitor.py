@@ -1,0 +1,267 @@
+"""Persistent-excitation monitor and convergence rule (thesis sec. 5.2, eq. 5.37-5.38).
+
+The estimate converges to the true inertia only if the reference is persistently exciting
+(sec. 5.2, after [17]): with
+
+    W(w_des, w_dot_des) = w_des^x T(w_des) + T(w_dot_des)                    (5.37)
+
+stacked over sample times t_1..t_6 in every window [T, T + delta] (eq. 5.38), the smallest
+singular value of the stack must stay above some gamma > 0.  For a stack of samples
+sigma_min(W_bar)^2 = lambda_min(sum_k W_k^T W_k), so the windowed information matrix
+
+    I(t) = integral over [t - T_w, t] of W^T W dt        (n x n, n = 3 or 6 parameters)
+
+carries the test; its diagonal entry I_cc is the energy of the column of W that multiplies
+parameter c, i.e. the part of the regressor that drives that parameter's adaptation.
+
+Definition used here (per parameter c, in the units of W, rad/s^2):
+
+    excitation_c = sqrt(I_cc / T_w)
+
+the RMS over the window of the norm of column c of W.  For the diagonal law the columns are
+(w_dot_x, r p, -q p), (-r q, w_dot_y, p q), (q r, -p r, w_dot_z): one per principal moment, so
+excitation_c is the per-axis PE level; a single-axis manoeuvre excites its own column only
+(T(w_dot) dominates; the gyroscopic terms are products of the other axes' rates).  With the full
+tensor the products' columns mix axes and only lambda_min(I) tells whether the six-parameter
+problem is excited: ``information()`` returns I for an offline eigen-decomposition (``sigma_min``
+is the exact SVD of a stacked W for tests and batch work).
+
+Cost: O(1) per step with running sums.  The window is made of blocks (default 0.1 s); the per-step
+work adds the column energies to the current block; when a block completes it is pushed into a
+ring of T_w / block blocks and the window sum is recomputed exactly from the ring (amortised
+O(n) per block, no round-off drift of a subtract-on-evict running sum).
+
+Convergence rule (per parameter).  A "stretch" starts whenever the estimate leaves the band
+|J_hat - anchor| <= band * scale around the value it had when the stretch started (scale: |anchor|
+for a principal moment, the largest principal moment for a product; at least ``abs_floor``).
+The estimate counts as converged when, inside the current stretch, its parameter was excited
+(excitation_c >= threshold) at some time t_e and t - t_e >= hold: it has been excited and has
+stayed within the band since, for ``hold`` seconds.  ``converged_estimate`` keeps the last value
+of each parameter while it counted as converged (what the drift monitor restores).
+
+Which signals: the law uses the reference model's rate and acceleration in place of w_des and
+w_dot_des (fig. 5.2), so the caller passes those (RateMRAC.ref_rate and its reference's accel);
+they are noise-free, so the measure does not rise with gyro noise.
+
+Pure: no clock (time is the sum of the dt passed in), plain floats per step.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+__all__ = ["ExcitationMonitor", "regressor_w", "sigma_min", "information_matrix"]
+
+_sqrt = math.sqrt
+
+
+def regressor_w(wx, wy, wz, ax, ay, az, n_params: int = 3):
+    """W of eq. 5.37 (rows x, y, z; columns the parameters of eq. 5.23 or 5.3) as a tuple of rows."""
+    p, q, r = wx, wy, wz
+    if n_params == 3:
+        return ((ax, -r * q, q * r),
+                (r * p, ay, -p * r),
+                (-q * p, p * q, az))
+    if n_params == 6:
+        return ((ax, -r * q, q * r, q * q - r * r, q * p + az, -r * p + ay),
+                (r * p, ay, -p * r, -p * q + az, r * r - p * p, r * q + ax),
+                (-q * p, p * q, az, p * r + ay, -q * r + ax, p * p - q * q))
+    raise ValueError(f"n_params must be 3 or 6, got {n_params}")
+
+
+def information_matrix(samples, n_params: int = 3, dt=None):
+    """sum_k W_k^T W_k (times dt if given) of samples (wx, wy, wz, ax, ay, az): numpy, offline."""
+    import numpy as np
+
+    info = np.zeros((n_params, n_params))
+    for s in samples:
+        w = np.array(regressor_w(*s, n_params=n_params))
+        info += w.T @ w
+    return info * (1.0 if dt is None else dt)
+
+
+def sigma_min(samples, n_params: int = 3) -> float:
+    """Smallest singular value of the stacked W_bar (eq. 5.38) of samples (wx, wy, wz, ax, ay, az)."""
+    import numpy as np
+
+    stack = np.vstack([np.array(regressor_w(*s, n_params=n_params)) for s in samples])
+    return float(np.linalg.svd(stack, compute_uv=False).min())
+
+
+class ExcitationMonitor:
+    """Per-parameter PE level over a sliding window and the convergence rule (module docstring).
+
+    window: T_w (s); block: resolution of the window (s); threshold: excitation (rad/s^2) above
+    which a parameter counts as excited; band: relative band of the convergence rule; hold: s the
+    estimate must stay in the band after excitation; full: also keep the whole information
+    matrix (n(n+1)/2 running sums instead of n), for ``information()``.
+    """
+
+    def __init__(self, n_params: int = 3, window: float = 5.0, block: float = 0.1, threshold: float = 0.5,
+                 band: float = 0.02, hold: float = 3.0, abs_floor: float = 1e-7, full: bool = False) -> None:
+        if n_params not in (3, 6):
+            raise ValueError(f"n_params must be 3 or 6, got {n_params}")
+        if not (block > 0.0 and window >= block):
+            raise ValueError(f"need 0 < block <= window, got block={block}, window={window}")
+        for name, v in (("threshold", threshold), ("band", band), ("hold", hold), ("abs_floor", abs_floor)):
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"{name} must be finite and >= 0, got {v}")
+        self.n_params = n_params
+        self.window = float(window)
+        self.block = float(block)
+        self.threshold = float(threshold)
+        self.band = float(band)
+        self.hold = float(hold)
+        self.abs_floor = float(abs_floor)
+        self.full = bool(full)
+        self._n_blocks = max(1, int(round(window / block)))
+        n_sums = n_params * (n_params + 1) // 2 if full else n_params
+        self._n_sums = n_sums
+        self.reset()
+
+    def reset(self) -> None:
+        n = self.n_params
+        self.time = 0.0
+        self._ring = deque(maxlen=self._n_blocks)   # (duration, sums)
+        self._ring_time = 0.0
+        self._ring_sums = [0.0] * self._n_sums
+        self._blk_time = 0.0
+        self._blk = [0.0] * self._n_sums
+        self.excitation = [0.0] * n
+        self.excited = [False] * n
+        self._anchor = None            # value at the start of the current stretch
+        self._stretch_start = [0.0] * n
+        self._t_exc = [None] * n       # first excited time inside the current stretch
+        self.converged = [False] * n
+        self.ever_converged = [False] * n
+        self.converged_estimate = [None] * n
+
+    # ------------------------------------------------------------------------ per step
+    def update(self, wx, wy, wz, ax, ay, az, estimate, dt) -> None:
+        """One sample of the reference rate (rad/s) and acceleration (rad/s^2), the current estimate."""
+        if not dt > 0.0:
+            return
+        p, q, r = wx, wy, wz
+        blk = self._blk
+        if self.n_params == 3 and not self.full:
+            rq = r * q
+            qp = q * p
+            rp = r * p
+            blk[0] += (ax * ax + rp * rp + qp * qp) * dt
+            blk[1] += (rq * rq + ay * ay + qp * qp) * dt
+            blk[2] += (rq * rq + rp * rp + az * az) * dt
+        else:
+            w = regressor_w(p, q, r, ax, ay, az, self.n_params)
+            n = self.n_params
+            if self.full:
+                k = 0
+                for i in range(n):
+                    for j in range(i, n):
+                        blk[k] += (w[0][i] * w[0][j] + w[1][i] * w[1][j] + w[2][i] * w[2][j]) * dt
+                        k += 1
+            else:
+                for c in range(n):
+                    blk[c] += (w[0][c] * w[0][c] + w[1][c] * w[1][c] + w[2][c] * w[2][c]) * dt
+        self._blk_time += dt
+        self.time += dt
+        if self._blk_time >= self.block - 1e-12:
+            self._close_block()
+        self._levels()
+        self._convergence(estimate)
+
+    def _close_block(self) -> None:
+        self._ring.append((self._blk_time, self._blk))
+        self._blk = [0.0] * self._n_sums
+        self._blk_time = 0.0
+        total = [0.0] * self._n_sums
+        t = 0.0
+        for dur, sums in self._ring:
+            t += dur
+            for i, v in enumerate(sums):
+                total[i] += v
+        self._ring_time = t
+        self._ring_sums = total
+
+    def _diag_index(self, c: int) -> int:
+        if not self.full:
+            return c
+        n = self.n_params
+        return c * n - c * (c - 1) // 2  # index of (c, c) in the packed upper triangle
+
+    def _levels(self) -> None:
+        t = self._ring_time + self._blk_time
+        if t <= 0.0:
+            return
+        rs = self._ring_sums
+        bs = self._blk
+        thr = self.threshold
+        for c in range(self.n_params):
+            k = self._diag_index(c)
+            e = _sqrt((rs[k] + bs[k]) / t)
+            self.excitation[c] = e
+            self.excited[c] = e >= thr
+
+    def _convergence(self, estimate) -> None:
+        n = self.n_params
+        now = self.time
+        if self._anchor is None:
+            self._anchor = list(estimate[:n])
+            self._stretch_start = [now] * n
+            self._t_exc = [now if self.excited[c] else None for c in range(n)]
+        anchor = self._anchor
+        band = self.band
+        floor = self.abs_floor
+        diag_scale = max(abs(anchor[0]), abs(anchor[1]), abs(anchor[2]))
+        for c in range(n):
+            a = anchor[c]
+            v = estimate[c]
+            scale = abs(a) if c < 3 else diag_scale
+            if scale < floor:
+                scale = floor
+            if abs(v - a) > band * scale or v != v:
+                anchor[c] = v
+                self._stretch_start[c] = now
+                self._t_exc[c] = now if self.excited[c] else None
+                self.converged[c] = False
+                continue
+            te = self._t_exc[c]
+            if te is None and self.excited[c]:
+                self._t_exc[c] = te = now
+            conv = te is not None and now - te >= self.hold
+            self.converged[c] = conv
+            if conv:
+                self.ever_converged[c] = True
+                self.converged_estimate[c] = v
+
+    # ------------------------------------------------------------------------ views
+    @property
+    def axis_excitation(self) -> list[float]:
+        """Excitation of the principal moments (x, y, z): ARC_INERTIA.excitation."""
+        return self.excitation[:3]
+
+    @property
+    def converged_mask(self) -> int:
+        """ARC_AXIS bits of the axes whose principal moment has converged: ARC_INERTIA.converged."""
+        return (1 if self.converged[0] else 0) | (2 if self.converged[1] else 0) | (4 if self.converged[2] else 0)
+
+    @property
+    def excited_mask(self) -> int:
+        return (1 if self.excited[0] else 0) | (2 if self.excited[1] else 0) | (4 if self.excited[2] else 0)
+
+    def information(self):
+        """The windowed information matrix I = int W^T W dt (n x n list of lists; needs ``full``)."""
+        if not self.full:
+            raise ValueError("information() needs ExcitationMonitor(full=True)")
+        n = self.n_params
+        sums = [a + b for a, b in zip(self._ring_sums, self._blk)]
+        out = [[0.0] * n for _ in range(n)]
+        k = 0
+        for i in range(n):
+            for j in range(i, n):
+                out[i][j] = out[j][i] = sums[k]
+                k += 1
+        return out
+
+    def window_time(self) -> float:
+        return self._ring_time + self._blk_time
