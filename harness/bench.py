@@ -17,7 +17,9 @@ Keys of the JSON object (times in microseconds, medians and 99th percentiles):
                              processes on one core, best of --repeat runs; the *_detail keys give every
                              run, the unpinned runs and the end-to-end figure)
   gcs_ingest_msgs_per_s      groundstation.bench.measure_ingest (the GCS model and TUI redraw), or null
-  batch_vehicle_steps_per_s  vectorised plant + controller, 1000 vehicles (harness.sweep.measure_batch)
+  batch_vehicle_steps_per_s  vectorised plant + controller, 1000 vehicles in one process on one core
+                             (harness.sweep.measure_batch); batch_detail.two_processes: the same 1000
+                             as two concurrent batches of 500 (arc-sweep --jobs 2)
   onboard_rss_mb             resident memory of the onboard process during the 1 kHz lockstep run
   sim_rss_mb                 the same for the simulator process
   gcs_rss_mb                 from groundstation.bench (null until there is one)
@@ -147,8 +149,13 @@ def measure_batch(quick: bool) -> dict:
         from harness.sweep import measure_batch as batch
     except ImportError as exc:  # numpy is a dependency; this is for a broken install only
         return {"batch_vehicle_steps_per_s": None, "batch_note": f"batch unavailable: {exc}"}
+    from harness.sweep import measure_batch_parallel
+
     result = batch(n_vehicles=1000, steps=200 if quick else 2000)
-    return {"batch_vehicle_steps_per_s": result["vehicle_steps_per_s"], "batch_detail": result}
+    out = {"batch_vehicle_steps_per_s": result["vehicle_steps_per_s"], "batch_detail": result}
+    if not quick and (os.cpu_count() or 1) > 1:
+        out["batch_detail"]["two_processes"] = measure_batch_parallel(1000, 2000, jobs=2)
+    return out
 
 
 _GCS_CHILD = """

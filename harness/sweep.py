@@ -429,6 +429,22 @@ def measure_batch(n_vehicles: int = 1000, steps: int = 2000, vehicle: str = "hum
             "us_per_step": wall / steps * 1e6, "cpu_vehicle_steps_per_s": n_vehicles * steps / cpu_s if cpu_s > 0 else None}
 
 
+def _measure_half(args):
+    return measure_batch(*args)
+
+
+def measure_batch_parallel(n_vehicles: int = 1000, steps: int = 2000, jobs: int = 2) -> dict:
+    """The same 1000 vehicles as ``jobs`` concurrent batches of n/jobs (arc-sweep --jobs): aggregate throughput."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    share = n_vehicles // jobs
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        parts = list(pool.map(_measure_half, [(share, steps)] * jobs))
+    slowest = max(p["us_per_step"] for p in parts) * 1e-6 * steps
+    return {"vehicle_steps_per_s": share * jobs * steps / slowest, "jobs": jobs, "vehicles": share * jobs,
+            "steps": steps, "per_process": [p["vehicle_steps_per_s"] for p in parts]}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="arc-sweep", description=__doc__.splitlines()[0])
     ap.add_argument("config", help="sweep description (TOML, see the module docstring)")

@@ -5,10 +5,11 @@ its own inertia tensor, rotor gain and time constant, gyro bias and noise, stepp
 arithmetic is the scalar code's, operation for operation and in the same order (motors: clamp,
 exact PT1 ``n + (K c - n) (-expm1(-dt/T))``, loads from the trapezoid mean of n^2; rigid body:
 RK4 of eq. 3.1-3.3 with the full cross term, stage by stage as ``sim.rigid_body``; gyro: truth +
-bias + noise, then quantisation), and every transcendental coefficient is computed with ``math``
-as the scalar code does, so a noise-free batch of one follows ``Vehicle`` to the last bit or
-close to it (tests: within 1e-9 over 10 s).  Arrays are laid out (component, vehicle), e.g.
-rates ``w`` is (3, N), rotor speeds (R, N), so each line below is one numpy operation on N values.
+bias + noise, then quantisation), except that the four load sums over the rotors are one matrix
+product (an ulp of difference), and every transcendental coefficient is computed with ``math``
+as the scalar code does: a noise-free batch of one follows ``Vehicle`` to ~1e-15 (tests: within
+1e-9 over 10 s).  Arrays are laid out (component, vehicle), e.g. the rates are (3, N), rotor
+speeds (R, N), so each line below is one numpy operation on N values.
 
 What is not here (yet): translation, gravity and ground contact (the ``Vehicle(rotational_only=
 True)`` test stand of the thesis's cases I-III is what the gain studies use), the battery (it does
@@ -112,6 +113,7 @@ class BatchPlant:
         self._cl = [-(r.position[1] - 0.0) * kn for r in af.rotors]
         self._cm = [(r.position[0] - 0.0) * kn for r in af.rotors]
         self._cn = [r.yaw_sign * km * kn for r in af.rotors]
+        self._load_matrix = np.array([[1.0] * self.n_rotors, self._cl, self._cm, self._cn])
         self.speeds = np.zeros((self.n_rotors, n))
         self.thrust = np.zeros(n)
         self.torque = np.zeros((3, n))
@@ -167,18 +169,11 @@ class BatchPlant:
         new = old + (self.motor_gain * cmd - old) * self._alpha if self.motor_dynamics else cmd
         self.speeds = new
         sq = 0.5 * (old * old + new * new)
-        t = sq[0].copy()
-        l = self._cl[0] * sq[0]
-        m = self._cm[0] * sq[0]
-        nn = self._cn[0] * sq[0]
-        for i in range(1, self.n_rotors):
-            s = sq[i]
-            t += s
-            l += self._cl[i] * s
-            m += self._cm[i] * s
-            nn += self._cn[i] * s
-        self.thrust = self.kn * t
-        self._rotate(l, m, nn)
+        # (sum n^2, L, M, N) = C sq, C rows (1, cl_i), (cm_i), (cn_i): Motors.step's four sums as one
+        # matrix product (summation order may differ from the scalar loop by an ulp)
+        loads = self._load_matrix @ sq
+        self.thrust = self.kn * loads[0]
+        self._rotate(loads[1:])
         self.time_us += self.dt_us
 
     def _deriv(self, y, k, tau) -> None:
@@ -199,13 +194,12 @@ class BatchPlant:
         i0, i1, i2 = self._icols
         np.add(i0 * u[0] + i1 * u[1], i2 * u[2], out=k[4:])
 
-    def _rotate(self, tx, ty, tz) -> None:
+    def _rotate(self, tau) -> None:
         """RigidBody.step, rotational part, for every vehicle: RK4 stages on the stacked state (7, N)."""
         dt = self.dt
         h2 = 0.5 * dt
         y = self.y
         k1, k2, k3, k4 = self._k
-        tau = np.array([tx, ty, tz])
         self._deriv(y, k1, tau)
         self._deriv(y + h2 * k1, k2, tau)
         self._deriv(y + h2 * k2, k3, tau)

@@ -298,3 +298,92 @@ def test_server_frames_are_byte_identical_to_the_pymavlink_version(test_stand):
             server.controls = c
             server._step()
     assert fast.vehicle.state == ref.vehicle.state
+
+
+# ---------------------------------------------------------------- onboard hot path (proposed optimisations)
+# The onboard files belong to the lead; these tests hold today and must keep holding once the
+# optimised MRAC (loops written out for 3 parameters) and allocation (two passes) are applied.
+
+def reference_mrac_update(m, des_x, des_y, des_z, p, q, r, dt, adapt=True):
+    """RateMRAC.update as first written (general loops), applied to a copy of the state of ``m``."""
+    ref = m.reference
+    wrx, wry, wrz = ref.rate_x, ref.rate_y, ref.rate_z
+    ref.step(des_x, des_y, des_z, dt)
+    ax, ay, az = ref.accel_x, ref.accel_y, ref.accel_z
+    if m.n_params == 3:
+        f = (ax, -r * q, q * r, r * p, ay, -p * r, -q * p, p * q, az)
+    else:
+        f = (ax, -r * q, q * r, q * q - r * r, q * p + az, -r * p + ay,
+             r * p, ay, -p * r, -p * q + az, r * r - p * p, r * q + ax,
+             -q * p, p * q, az, p * r + ay, -q * r + ax, p * p - q * q)
+    beta = 1.0 if m.actuator_tau <= 0.0 else 1.0 - math.exp(-dt / m.actuator_tau)
+    wm = m.model_rate
+    if beta >= 1.0:
+        wm[0], wm[1], wm[2] = wrx, wry, wrz
+        ff = list(f)
+    else:
+        ff = m._f_filtered
+        for i in range(len(ff)):
+            ff[i] += (f[i] - ff[i]) * beta
+    ex, ey, ez = p - wm[0], q - wm[1], r - wm[2]
+    j, k, n = m.estimate, m.k_gain, m.n_params
+    tx, ty, tz = -k[0] * ex, -k[1] * ey, -k[2] * ez
+    for c in range(n):
+        tx += f[c] * j[c]
+        ty += f[n + c] * j[c]
+        tz += f[2 * n + c] * j[c]
+    if adapt:
+        g = m.gamma
+        step = [-g[c] * (ff[c] * ex + ff[n + c] * ey + ff[2 * n + c] * ez) * dt for c in range(n)]
+        if m.modification is None:
+            for c in range(n):
+                j[c] += step[c]
+        else:
+            m.estimate = m.modification(j, step, ex, ey, ez, dt)
+    if beta < 1.0:
+        wm[0] += (wrx - wm[0]) * beta
+        wm[1] += (wry - wm[1]) * beta
+        wm[2] += (wrz - wm[2]) * beta
+    return tx, ty, tz
+
+
+@pytest.mark.parametrize("n_params,tau,modified", [(3, 0.05, False), (3, 0.0, False), (6, 0.05, False), (3, 0.05, True)])
+def test_mrac_update_is_bit_identical_to_the_general_loops(n_params, tau, modified):
+    import copy
+
+    from onboard.modifications import make_modification
+    from onboard.mrac import RateMRAC
+
+    rnd = random.Random(11)
+    fast = RateMRAC(k_gain=(0.8, 1.0, 1.3), gamma=2.0, ref_tau=0.1, actuator_tau=tau, n_params=n_params)
+    if modified:
+        fast.modification = make_modification(2, sigma=0.3, gamma=2.0, n_params=n_params)
+    ref = copy.deepcopy(fast)
+    for k in range(3000):
+        des = [math.sin(0.003 * k + i) for i in range(3)]
+        meas = [rnd.uniform(-2.0, 2.0) for _ in range(3)]
+        adapt = k % 5 != 0
+        out = fast.update(*des, *meas, 0.001, adapt)
+        expected = reference_mrac_update(ref, *des, *meas, 0.001, adapt)
+        assert out == expected and fast.estimate == ref.estimate and fast.model_rate == ref.model_rate, k
+
+
+def test_allocation_speeds_are_the_thrusts_through_sqrt_exactly():
+    from onboard.allocation import Allocator
+    from onboard.airframe import load_airframe
+    from sim.cli import resolve_vehicle
+
+    rnd = random.Random(2)
+    for name in ("hummingbird", "hexa"):
+        alloc = Allocator(load_airframe(resolve_vehicle(name)))
+        t_lo, t_hi = alloc.thrust_range
+        for k in range(4000):
+            torque = [rnd.uniform(-0.3, 0.3) for _ in range(3)]
+            thrust = rnd.uniform(t_lo - 1.0, t_hi + 1.0) if k % 10 else float("nan")
+            if k % 37 == 0:
+                torque[k % 3] = float("inf")
+            speeds = alloc.allocate(*torque, thrust)
+            state = (alloc.alpha, alloc.saturated, alloc.thrust, alloc.invalid_input)
+            thrusts = alloc.allocate_thrusts(*torque, thrust)
+            assert speeds == [math.sqrt(f / alloc.kn) if f > 0.0 else 0.0 for f in thrusts], k
+            assert state == (alloc.alpha, alloc.saturated, alloc.thrust, alloc.invalid_input), k
