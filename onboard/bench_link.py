@@ -102,18 +102,20 @@ class OnboardRig:
     ``vehicle``: ``"sim"`` (arc-sim in real time, ``sim_args``), ``"lockstep"`` (arc-sim in lockstep),
     or ``None`` (no vehicle: the onboard waits for one, serving the GCS). ``key`` signs our end.
     ``rig.gcs`` is a ``protocol.links`` connection; :meth:`wait` reads it until a message matches,
-    remembering every STATUSTEXT in ``rig.statustext``.
+    remembering every STATUSTEXT in ``rig.statustext``. With ``ready`` the constructor returns once
+    the onboard's first HEARTBEAT has arrived (TimeoutError after that many seconds).
     """
 
     def __init__(self, workdir, *onboard_args: str, gcs="udp", vehicle: str | None = "sim", key: bytes | None = None,
                  sim_args=("--realtime", "--rate", "250"), airframe=HUMMINGBIRD, gcs_sysid: int = 255,
-                 state_dir: str | os.PathLike | None = None, name: str = "onboard") -> None:
+                 state_dir: str | os.PathLike | None = None, name: str = "onboard", ready: float | None = 30.0) -> None:
         from protocol.links import open_link
 
         self.workdir = Path(workdir)
         self.workdir.mkdir(parents=True, exist_ok=True)
         self.state_dir = Path(state_dir) if state_dir else self.workdir / "state"
         self.statustext: list[str] = []
+        self.statustext_msgs: list = []
         self.sim = None
         self.key = key
         self.gcs = None
@@ -151,6 +153,10 @@ class OnboardRig:
                     if time.monotonic() > deadline or self.onboard.poll() is not None:
                         raise
                     time.sleep(0.1)
+        if ready:  # up: its first HEARTBEAT is in (it answers our heartbeats' address on udpin)
+            if self.wait_type("HEARTBEAT", ready) is None:
+                self.close()
+                raise TimeoutError(f"no HEARTBEAT from the onboard within {ready} s: {self.log()[-2000:]}")
 
     def heartbeat(self) -> None:
         self.gcs.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
@@ -171,6 +177,7 @@ class OnboardRig:
                 continue
             if msg.get_type() == "STATUSTEXT":
                 self.statustext.append(msg.text)
+                self.statustext_msgs.append(msg)
             if match(msg):
                 return msg
         return None

@@ -173,3 +173,22 @@ def test_sigkill_at_100_random_moments_always_leaves_a_valid_state_file(tmp_path
     assert len(states) == 100
     print(f"kills that interrupted a save (temporary file left): {interrupted_saves}/100")
     assert interrupted_saves >= 1  # the killing really hit saves in progress
+
+
+def test_the_gcs_is_told_in_statustext_that_another_airframes_state_was_not_applied(tmp_path):
+    hexa = dataclasses.replace(AIRFRAME, name="some-hexa")
+    StateStore(tmp_path / "state", hexa.name, fingerprint=airframe_fingerprint(hexa)).save({"params": {}})
+    with OnboardRig(tmp_path, vehicle=None) as rig:
+        chunks = {}
+
+        def complete(msg):
+            if msg.get_type() != "STATUSTEXT":
+                return False
+            chunks.setdefault(msg.id, []).append(msg.text)
+            return "not applied" in "".join(chunks[msg.id])
+
+        msg = next((m for m in rig.statustext_msgs if complete(m)), None) or rig.wait(complete, 15)
+        # (sent when the GCS's first heartbeat arrives)
+        text = "".join(chunks[msg.id])
+        assert msg.id != 0 and len(chunks[msg.id]) > 1  # longer than 50 characters: chunked as MAVLink 2 says
+        assert "'some-hexa'" in text and "'hummingbird-plus'" in text and msg.severity == mavlink.MAV_SEVERITY_WARNING
