@@ -21,6 +21,7 @@ Keys of the JSON object (times in microseconds, medians and 99th percentiles):
                              (harness.sweep.measure_batch); batch_detail.two_processes: the same 1000
                              as two concurrent batches of 500 (arc-sweep --jobs 2)
   onboard_rss_mb             resident memory of the onboard process during the 1 kHz lockstep run
+                             (steady state; rss_detail has the start-up peak)
   sim_rss_mb                 the same for the simulator process
   gcs_rss_mb                 from groundstation.bench (null until there is one)
   flood_latency              onboard.bench_link.measure_flood_latency(), or null
@@ -135,12 +136,16 @@ def measure_lockstep(quick: bool, repeat: int, progress: bool) -> dict:
             "runs_rtf": [r["rtf"] for r in runs], "median_rtf": statistics.median(r["rtf"] for r in runs),
             "unpinned_runs_rtf": [r["rtf"] for r in free],
             "rtf_end_to_end": best["rtf_end_to_end"], "step_us": best["step_us"], "sim_time_s": best["sim_time_s"],
-            "wall_time_s": best["wall_time_s"],
+            "wall_time_s": best["wall_time_s"], "cpu_us_per_step": best["cpu_us_per_step"],
         }
         if rate == 1000.0:
             every = runs + free
             out["onboard_rss_mb"] = max(r["onboard_rss_mb"] for r in every if r["onboard_rss_mb"] is not None)
             out["sim_rss_mb"] = max(r["sim_rss_mb"] for r in every if r["sim_rss_mb"] is not None)
+            out["rss_detail"] = {"onboard_peak_mb": max(r["onboard_rss_peak_mb"] for r in every),
+                                 "sim_peak_mb": max(r["sim_rss_peak_mb"] for r in every),
+                                 "note": "onboard_rss_mb/sim_rss_mb: steady state (median after the first 20 % of "
+                                         "the run, largest over the runs); peak: start-up included"}
     return out
 
 

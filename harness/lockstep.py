@@ -59,6 +59,16 @@ def _rss_mb_proc(pid: int) -> float | None:
         return None
 
 
+def _cpu_s(proc) -> float | None:
+    """user + system CPU seconds of a child so far (/proc/PID/stat, Linux)."""
+    try:
+        with open(f"/proc/{proc.pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 def _slope(points):
     """Least-squares slope of y over x."""
     n = len(points)
@@ -95,13 +105,14 @@ def run_lockstep(scenario: str = "case3", *, rate_hz: float | None = None, durat
     reader = hil_codec.FrameReader()
     points = []            # (wall s, vehicle s)
     rss = []               # (vehicle s, sim MB, onboard MB)
+    cpu = []               # (wall s, vehicle s, sim CPU s, onboard CPU s)
     started = time.monotonic()
     sim = subprocess.Popen(sim_command(sc, vehicle_path, port, truth_log, seed), stdout=logs["sim"],
                            stderr=subprocess.STDOUT, env=env)
     onboard = subprocess.Popen(onboard_command(sc, vehicle_path, port, gcs_port, state_dir, dict(sc.params)),
                                stdout=logs["onboard"], stderr=subprocess.STDOUT, env=env)
-    cpu = least_busy_cpu() if same_core else None
-    pinned = pin_processes((sim.pid, onboard.pid), cpu)
+    core = least_busy_cpu() if same_core else None
+    pinned = pin_processes((sim.pid, onboard.pid), core)
     next_rss = started
     last_t = 0.0
     try:
@@ -114,6 +125,7 @@ def run_lockstep(scenario: str = "case3", *, rate_hz: float | None = None, durat
             if now >= next_rss:
                 next_rss = now + rss_period
                 rss.append((last_t, _rss_mb(sim), _rss_mb(onboard)))
+                cpu.append((now, last_t, _cpu_s(sim), _cpu_s(onboard)))
             ready, _, _ = select.select([gcs], [], [], 0.05)
             if not ready:
                 continue
@@ -151,6 +163,16 @@ def run_lockstep(scenario: str = "case3", *, rate_hz: float | None = None, durat
         raise RuntimeError(f"too little telemetry to measure the lockstep rate ({len(points)} ATTITUDE messages)")
     rtf = _slope(steady)
     sim_time = points[-1][1] if points else 0.0
+    # CPU per step of each process over the steady part (both processes' work, where the time goes)
+    window = [c for c in cpu if 0.2 * sc.duration <= c[1] <= 0.95 * sc.duration and c[2] is not None and c[3] is not None]
+    cpu_us = None
+    if len(window) >= 2 and window[-1][1] > window[0][1]:
+        steps = (window[-1][1] - window[0][1]) * sc.rate_hz
+        wall_span = window[-1][0] - window[0][0]
+        cpu_us = {"sim": (window[-1][2] - window[0][2]) / steps * 1e6,
+                  "onboard": (window[-1][3] - window[0][3]) / steps * 1e6,
+                  "wall": wall_span / steps * 1e6}
+    late = [r for r in rss if r[0] >= 0.2 * sc.duration]
     result = {
         "scenario": scenario,
         "rate_hz": sc.rate_hz,
@@ -158,16 +180,25 @@ def run_lockstep(scenario: str = "case3", *, rate_hz: float | None = None, durat
         "wall_time_s": wall,
         "rtf": rtf,
         "rtf_end_to_end": sc.duration / wall,
-        "same_core": cpu if pinned else None,
+        "same_core": core if pinned else None,
         "step_us": 1e6 / (rtf * sc.rate_hz),
-        "sim_rss_mb": max((r[1] for r in rss if r[1] is not None), default=None),
-        "onboard_rss_mb": max((r[2] for r in rss if r[2] is not None), default=None),
+        "cpu_us_per_step": cpu_us,
+        # steady state (after the first 20 % of the run) and the peak (start-up included)
+        "sim_rss_mb": _median([r[1] for r in late if r[1] is not None]),
+        "onboard_rss_mb": _median([r[2] for r in late if r[2] is not None]),
+        "sim_rss_peak_mb": max((r[1] for r in rss if r[1] is not None), default=None),
+        "onboard_rss_peak_mb": max((r[2] for r in rss if r[2] is not None), default=None),
         "rss": rss,
         "workdir": workdir if keep_dir else None,
     }
     if not keep_dir:
         shutil.rmtree(workdir, ignore_errors=True)
     return result
+
+
+def _median(values):
+    values = sorted(values)
+    return values[len(values) // 2] if values else None
 
 
 def soak_figures(run: dict, first_minute: float = 60.0) -> dict:
