@@ -188,6 +188,7 @@ class ArcGcsApp(App):
         self.sysid: int | None = None
         self.axis = 0
         self.frames = 0           # redraws done (the benchmark counts them)
+        self.ticks = 0            # redraw timer ticks, including those skipped under a modal
         self.redraw_s = 0.0       # time spent redrawing
         self.events_seen = 0
         self._t0 = self.stations[0].clock()
@@ -409,6 +410,7 @@ class ArcGcsApp(App):
         return self.station.fleet.vehicles.get(self.sysid) if self.sysid is not None else None
 
     def redraw(self) -> None:
+        self.ticks += 1
         try:
             self._redraw()
         except NoMatches:  # shutting down: the widgets are gone

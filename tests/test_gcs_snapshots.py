@@ -10,12 +10,23 @@ from groundstation.replay import replayed_station
 SIZE = (80, 24)
 
 
+async def settle(pilot, ticks=2, timeout=20.0):
+    """Wait for ``ticks`` redraw-timer ticks (however loaded the machine is)."""
+    target = pilot.app.ticks + ticks
+    for _ in range(int(timeout / 0.02)):
+        if pilot.app.ticks >= target:
+            break
+        await pilot.pause(0.02)
+    await pilot.pause()
+
+
 def keys(*pressed):
-    """Press, then let two redraw ticks pass so the plots are drawn at their final size."""
+    """Press each key once the app has redrawn after the previous one, then let the plots settle."""
     async def run_before(pilot):
-        await pilot.pause(0.25)
-        await pilot.press(*pressed)
-        await pilot.pause(0.25)
+        await settle(pilot)
+        for key in pressed:
+            await pilot.press(key)
+            await settle(pilot)
     return run_before
 
 
