@@ -1,6 +1,7 @@
 """Link benchmarks and test rigs for the onboard process: real processes, real sockets, pty radios.
 
     python -m onboard.bench_link flood       # worst cycle latency, normal vs a 10,000 frame/s GCS flood
+    python -m onboard.bench_link cost        # what one GCS datagram of each kind costs the loop (in process)
     python -m onboard.bench_link bandwidth   # GCS bytes per second on UDP, TCP and a 57600-baud serial link
     python -m onboard.bench_link all         # both, one JSON object
 
@@ -21,6 +22,8 @@ What is here (used by the benchmarks and by tests/test_link_*.py):
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import os
 import random
@@ -148,7 +151,8 @@ class OnboardRig:
             deadline = time.monotonic() + 30
             while self.gcs is None:
                 try:
-                    self.gcs = open_link(f"tcp:127.0.0.1:{self.gcs_port}", gcs_sysid, 190, signing_key=key)
+                    with contextlib.redirect_stdout(io.StringIO()):  # pymavlink prints its retries
+                        self.gcs = open_link(f"tcp:127.0.0.1:{self.gcs_port}", gcs_sysid, 190, signing_key=key)
                 except Exception:
                     if time.monotonic() > deadline or self.onboard.poll() is not None:
                         raise
@@ -521,7 +525,7 @@ def _paced_steps(driver: VehicleDriver, steps: int, rate_hz: float) -> list[floa
 
 
 def measure_flood_latency(steps: int = 3000, flood_rate: float = 10000.0, warmup_steps: int = 1000,
-                          seed: int = 0, modes=("lockstep", "paced_1khz")) -> dict:
+                          seed: int = 0, modes=("lockstep", "paced_1khz"), pin: bool = False) -> dict:
     """Cycle latency of the onboard process (HIL_SENSOR sent -> its HIL_ACTUATOR_CONTROLS back), measured
     from the vehicle side of the link, with a quiet GCS port and while another process floods the GCS
     port with ``flood_rate`` datagrams/s (:func:`flood_frames`: valid requests, NaN sets, garbage,
@@ -531,7 +535,9 @@ def measure_flood_latency(steps: int = 3000, flood_rate: float = 10000.0, warmup
     idle time at all) and ``paced_1khz`` (a real-time vehicle at 1 kHz: the onboard serves the GCS
     between samples). Returns, per mode, ``{"normal": stats, "flood": stats, "ratio_p99",
     "ratio_max"}`` (stats: n, p50/p99/p99.9/max in us), plus ``"flood"`` (datagrams sent, answers
-    received, rate) and ``"onboard_alive"``.
+    received, rate) and ``"onboard_alive"``. With ``pin`` (and two CPUs or more) the onboard gets a
+    CPU of its own and the vehicle side and the flood share another (less noise on a quiet machine,
+    more on a busy one).
     """
     workdir = tempfile.mkdtemp(prefix="arc-flood-")
     driver = VehicleDriver()
@@ -541,7 +547,7 @@ def measure_flood_latency(steps: int = 3000, flood_rate: float = 10000.0, warmup
     flooder = None
     result = {}
     flood_stats = {}
-    pinned = _pin(onboard.pid, 1)  # the onboard on its own core, the vehicle side and the flood on another
+    pinned = pin and _pin(onboard.pid, 1)  # the onboard on its own core, the vehicle side and the flood on another
     own_affinity = os.sched_getaffinity(0) if pinned else None
     if pinned:
         os.sched_setaffinity(0, {0})
@@ -598,6 +604,56 @@ def _pin(pid: int, cpu: int) -> bool:
         return True
     except (AttributeError, OSError):
         return False
+
+
+def measure_gcs_message_cost(repeats: int = 300, seed: int = 0) -> dict:
+    """What one GCS datagram costs the onboard loop: read, cut into frames, decode, answer (in process).
+
+    Each of :func:`flood_frames` (and a 60 kB datagram) is sent ``repeats`` times to a node's GCS
+    port and served as the loop serves it between samples (one datagram per turn). The worst of
+    these bounds what a flood can add to a cycle's latency (p99/max on a busy machine include the
+    scheduler's preemptions; p50 is the code's). Returns per-kind p50/mean/p99/max in us.
+    """
+    from onboard.airframe import load_airframe
+    from onboard.node import NodeConfig, OnboardNode
+
+    port = free_port(socket.SOCK_DGRAM)
+    node = OnboardNode(load_airframe(HUMMINGBIRD), NodeConfig(gcs=f"udpin:127.0.0.1:{port}"), log=lambda text: None)
+    node.open_gcs()
+    names = ["HEARTBEAT", "PARAM_REQUEST_READ", "PARAM_SET NaN", "PARAM_SET negative", "PARAM_SET unknown",
+             "COMMAND_LONG unsupported", "COMMAND_LONG takeoff denied"]
+    frames = flood_frames(seed)
+    kinds = {name: frames[i] for i, name in enumerate(names)}
+    kinds["truncated"] = frames[len(names)]
+    kinds["bit-flipped"] = frames[len(names) + 1]
+    kinds["wrong CRC"] = frames[len(names) + 2]
+    kinds["random bytes"] = frames[-3]
+    kinds["unknown id"] = frames[-2]
+    kinds["oversized 60 kB"] = bytes(random.Random(seed).randrange(256) for _ in range(60000))
+    out = {}
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        for name, data in kinds.items():
+            costs = []
+            for _ in range(repeats):
+                tx.sendto(data, ("127.0.0.1", port))
+                select.select([node.gcs.fileno()], [], [], 1.0)
+                node._answer_texts.tokens = node._answer_texts.burst  # measure the full answer every time
+                start = time.perf_counter()
+                node.service_gcs(max_messages=1)
+                while node.gcs.buffered:
+                    node.service_gcs(max_messages=1)
+                costs.append(time.perf_counter() - start)
+                node._gcs_cpu = 1.0  # the CPU share is not what is measured here
+            costs.sort()
+            out[name] = {"p50_us": round(costs[len(costs) // 2] * 1e6, 1),
+                         "mean_us": round(sum(costs) / len(costs) * 1e6, 1),
+                         "p99_us": round(costs[int(0.99 * len(costs))] * 1e6, 1),
+                         "max_us": round(costs[-1] * 1e6, 1)}
+    finally:
+        tx.close()
+        node.gcs.close()
+    return out
 
 
 def _count_bytes(sock_or_fd, seconds: float) -> int:
@@ -659,7 +715,8 @@ def measure_link_bandwidth(seconds: float = 4.0, kinds=("udp", "tcp", "serial"),
                 deadline = time.monotonic() + 20
                 while gcs is None:
                     try:
-                        gcs = open_link(f"tcp:127.0.0.1:{tport}", 255, 190, signing_key=key)
+                        with contextlib.redirect_stdout(io.StringIO()):  # pymavlink prints its retries
+                            gcs = open_link(f"tcp:127.0.0.1:{tport}", 255, 190, signing_key=key)
                     except Exception:
                         if time.monotonic() > deadline:
                             raise
@@ -692,9 +749,10 @@ def measure_link_bandwidth(seconds: float = 4.0, kinds=("udp", "tcp", "serial"),
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m onboard.bench_link", description=__doc__.splitlines()[0])
-    ap.add_argument("what", choices=["flood", "bandwidth", "all", "_flood"])
+    ap.add_argument("what", choices=["flood", "cost", "bandwidth", "all", "_flood"])
     ap.add_argument("rest", nargs="*")
     ap.add_argument("--signed", action="store_true", help="bandwidth with a signed GCS link")
+    ap.add_argument("--pin", action="store_true", help="flood: pin the onboard to CPU 1, the rest to CPU 0")
     args = ap.parse_args(argv)
     if args.what == "_flood":  # internal: the flooding process
         port, rate, seconds, seed = args.rest
@@ -707,7 +765,9 @@ def main(argv=None) -> int:
         return 0
     out = {}
     if args.what in ("flood", "all"):
-        out["flood_latency"] = measure_flood_latency()
+        out["flood_latency"] = measure_flood_latency(pin=args.pin)
+    if args.what in ("cost", "all"):
+        out["gcs_message_cost"] = measure_gcs_message_cost()
     if args.what in ("bandwidth", "all"):
         out["bandwidth"] = measure_link_bandwidth(signed=args.signed)
     print(json.dumps(out, indent=1))

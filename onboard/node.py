@@ -36,7 +36,7 @@ from protocol.dialect import mavlink
 from protocol.param_server import ParamServer
 from protocol.params import PARAMS
 from protocol.signing import KEY_LEN, SENSITIVE_IDS, load_key_file, write_key_file
-from protocol.telemetry import StreamSpec, TelemetryScheduler, frame_bytes
+from protocol.telemetry import StreamSpec, TelemetryScheduler, TokenBucket, frame_bytes
 
 MSG_HIL_SENSOR = 107
 MSG_HIL_STATE_QUATERNION = 115
@@ -48,6 +48,8 @@ GCS_SERVICE_EVERY = 10     # cycles: the GCS gets at least one message's service
 PARAM_BURST_UNBOUNDED = 2  # PARAM_VALUEs per service turn on UDP/TCP (serial: the byte budget decides)
 GCS_CPU_SHARE = 0.15       # of one core, at most, for reading and answering the GCS (a flood is dropped
 GCS_CPU_BURST_S = 0.02     # by the kernel beyond it); burst of CPU time it may use at once
+ANSWER_TEXTS_PER_S = 5.0   # STATUSTEXTs explaining refusals (PARAM_ERROR/COMMAND_ACK reasons), at most:
+ANSWER_TEXTS_BURST = 20.0  # a flood of bad requests must not become a flood of text
 SIGNING_KEY_FILE = "signing.key"
 CYCLE_BIN_US = 5           # cycle-time histogram: 5 us bins up to 10 ms
 CYCLE_BINS = 2000
@@ -180,6 +182,8 @@ class OnboardNode:
         self._gcs_cpu = GCS_CPU_BURST_S      # CPU-time tokens for GCS input (refilled at GCS_CPU_SHARE)
         self._gcs_cpu_t = time.monotonic()
         self.gcs_throttled = 0               # times GCS input was paused to keep within its CPU share
+        self._answer_texts = TokenBucket(ANSWER_TEXTS_PER_S, ANSWER_TEXTS_BURST)
+        self.answer_texts_dropped = 0
         self._idle_next = 0.0                # wall time of the next check for "no control cycles lately"
         self._idle_cycles = -1
         self.setup_signing_refused = 0
@@ -377,6 +381,14 @@ class OnboardNode:
             if not server.streaming:
                 return
 
+    def _answer(self, replies, now: float) -> None:
+        """Send the answers to a request; the STATUSTEXT explaining a refusal only within its rate."""
+        for out in replies:
+            if out.id == mavlink.MAVLINK_MSG_ID_STATUSTEXT and not self._answer_texts.take(1, now):
+                self.answer_texts_dropped += 1
+                continue
+            self._gcs_send(out, force=True, now=now)
+
     def _handle_gcs(self, msg, now: float) -> None:
         mtype = msg.get_type()
         if mtype == "BAD_DATA":
@@ -397,11 +409,9 @@ class OnboardNode:
             if target not in (None, 0, self.config.system_id):
                 return
             if mtype.startswith("PARAM_"):
-                for out in self.param_server.handle(msg):
-                    self._gcs_send(out, force=True, now=now)
+                self._answer(self.param_server.handle(msg), now)
             elif mtype in ("COMMAND_LONG", "COMMAND_INT"):
-                for out in self.commands.handle(msg):
-                    self._gcs_send(out, force=True, now=now)
+                self._answer(self.commands.handle(msg), now)
                 while self._deferred:
                     self._gcs_send(self._deferred.pop(0), force=True, now=now)
             elif mtype == "SETUP_SIGNING":
