@@ -89,11 +89,13 @@ class RecursiveIV:
 
     Same conventions as ``onboard.rls.RecursiveLeastSquares``: theta0, P0 (scalar: P0 I), R the
     output noise variance, forgetting lambda, and after every update the diagonal of P kept at or
-    below p_max (P scaled) and at or above p_min.
+    below p_max (P scaled) and at or above p_min.  P is not symmetric; raising its diagonal
+    (p_min > 0) breaks the recursion's consistency with the batch solution, so p_min defaults to 0
+    (with six parameters a 1e-12 floor made the estimate diverge).
     """
 
     def __init__(self, n_params: int, theta0, P0: float, R: float, forgetting: float = 1.0,
-                 p_min: float = 1e-12, p_max: float = 1e6) -> None:
+                 p_min: float = 0.0, p_max: float = 1e6) -> None:
         if not (_isfinite(R) and R > 0.0):
             raise ValueError(f"R must be finite and > 0, got {R!r}")
         if not (_isfinite(forgetting) and 0.0 < forgetting <= 1.0):
@@ -219,14 +221,21 @@ class CompositeMRAC:
     lambda.  kf: the angular-acceleration filter (default: fixed-lag smoother of 20 steps).
     estimator: "iv" (instrumental variables, default) or "rls" (ordinary RLS, biased by the noise
     of w_dot_hat, see the module docstring).  rls_every: regress every k-th step (cost).
-    confidence: the pull towards theta_c acts only once the estimator's variance of parameter c
-    has fallen to 0 < P_cc <= confidence * P0 (before that the IV estimate can swing wildly: the
-    cross-information sum z^T phi may pass through zero while the first samples arrive).
+    confidence, settle_band, settle_time: the pull towards theta_c acts only once the estimator's
+    variance of parameter c has fallen to 0 < P_cc <= confidence * P0 and theta_c has stayed within
+    settle_band (relative; products relative to the largest principal moment) for settle_time s:
+    while the first samples arrive the IV estimate can swing wildly (the cross-information sum
+    z^T phi may pass through zero), most of all with six parameters.  settle_time None: 0 for the
+    diagonal law (the variance gate suffices, and the first 0.1 s of a new axis are where composite
+    adaptation gains most: with a 20 ms settle gate the tracking gain of the harness test fell from
+    0.48 to 0.91 of MRAC's), 0.05 s for the full tensor (without it the six-parameter IV estimate's
+    first swings drove the estimate to NaN on the products vehicle).
     """
 
     def __init__(self, controller: RateMRAC, gamma_rls=5.0, rls_p0: float = 1e-4, rls_r: float = 1e-6,
                  forgetting: float = 1.0, kf: AngularAccelerationKF | None = None, modification=None,
-                 estimator: str = "iv", rls_every: int = 1, confidence: float = 1e-2) -> None:
+                 estimator: str = "iv", rls_every: int = 1, confidence: float = 1e-2,
+                 settle_band: float = 0.05, settle_time: float | None = None) -> None:
         self.mrac = controller
         n = controller.n_params
         self.n_params = n
@@ -254,6 +263,10 @@ class CompositeMRAC:
         self.confidence = float(confidence)
         self._p_gate = self.confidence * float(rls_p0)
         self.pulling = [False] * n      # per parameter: the composite term is active
+        self.settle_band = float(settle_band)
+        self.settle_time = (0.0 if n == 3 else 0.05) if settle_time is None else float(settle_time)
+        self._anchor = list(controller.estimate)
+        self._settled_for = [0.0] * n
         self._count = 0
         self._torque = (0.0, 0.0, 0.0)
         self._have_torque = False
@@ -319,6 +332,8 @@ class CompositeMRAC:
         """Set the MRAC estimate and restart the online estimator from it (same prior covariance)."""
         self.mrac.set_estimate(values)
         self.rls.reset(list(self.mrac.estimate))
+        self._anchor = list(self.mrac.estimate)
+        self._settled_for = [0.0] * self.n_params
 
     def set_modification(self, modification) -> None:
         self.user_modification = modification
@@ -408,9 +423,20 @@ class CompositeMRAC:
         gate = self._p_gate
         pulling = self.pulling
         decay = self._decay
+        anchor = self._anchor
+        settled = self._settled_for
+        band = self.settle_band
+        diag = max(abs(anchor[0]), abs(anchor[1]), abs(anchor[2]), 1e-12)
         for c in range(self.n_params):
+            th = theta[c]
+            scale = abs(anchor[c]) if c < 3 else diag
+            if abs(th - anchor[c]) > band * scale or not _isfinite(th):
+                anchor[c] = th
+                settled[c] = 0.0
+            else:
+                settled[c] += dt
             pc = P[c][c]
-            pulling[c] = 0.0 < pc <= gate
+            pulling[c] = 0.0 < pc <= gate and settled[c] >= self.settle_time
         if not all(pulling):
             decay = [a if on else 1.0 for a, on in zip(decay, pulling)]
         if self._is_projection:

@@ -71,7 +71,7 @@ def test_recursive_iv_with_the_regressor_as_instrument_is_rls(n):
 
 def test_composite_term_converges_to_theta_and_the_printed_sign_would_diverge():
     ctrl = RateMRAC(inertia0=(1e-3, 1e-3, 1e-3), actuator_tau=0.0)
-    comp = CompositeMRAC(ctrl, gamma_rls=5.0, rls_p0=1e-4, confidence=1e4)  # confidence: pull at once
+    comp = CompositeMRAC(ctrl, gamma_rls=5.0, rls_p0=1e-4, confidence=1e4, settle_time=0.0)  # pull at once
     comp.rls._theta = [5e-3, 6e-3, 9e-3]
     est = list(ctrl.estimate)
     for _ in range(1000):
@@ -177,3 +177,27 @@ def test_a_slower_rotor_speed_stream_keeps_the_regression_aligned():
     _, _, _, theta = _run("composite", noise=0.005, torque_every=4, gamma_rls=0.0)
     for th, true in zip(theta, J_HUMMINGBIRD):
         assert th == pytest.approx(true, rel=0.01)
+
+
+def test_six_parameter_composite_learns_the_products_vehicle_with_lag_and_noise():
+    # the products vehicle (sim/vehicles/hummingbird_products.toml), rich three-axis excitation,
+    # 0.05 s motor lag, 0.02 rad/s gyro noise, 1e-3 Nm torque noise
+    from test_onboard_mrac import RotationalPlant
+
+    truth = (5.6e-3, 5.6e-3, 8.9e-3, -1.0e-3, 1.0e-3, 0.8e-3)
+    mrac = RateMRAC(k_gain=1.0, gamma=0.2, ref_tau=0.1, actuator_tau=0.05, n_params=6, inertia0=(4e-3, 4e-3, 6e-3))
+    comp = CompositeMRAC(mrac, gamma_rls=5.0, rls_p0=1e-4, rls_r=2e-6,
+                         kf=AngularAccelerationKF(r_meas=4e-4, q_accel=300.0, lag=20))
+    plant = RotationalPlant(_tensor(truth), lag=0.05, noise=0.02, seed=1)
+    rng = random.Random(5)
+    dt = 1e-3
+    for k in range(int(12.0 / dt)):
+        t = k * dt
+        d = (math.sin(2.1 * t) + 0.5 * math.sin(5.3 * t), math.sin(3.7 * t + 1.0), 0.8 * math.sin(1.3 * t + 2.0))
+        p, q, r = plant.gyro()
+        comp.observe_torque(*(float(x) + rng.gauss(0.0, 1e-3) for x in plant.torque))
+        plant.step(comp.update(d[0], d[1], d[2], p, q, r, dt, True), dt)
+        assert all(math.isfinite(x) for x in comp.estimate)
+    for est, th, true in zip(comp.estimate, comp.theta, truth):
+        assert abs(th - true) < 0.02 * truth[2]
+        assert abs(est - true) < 0.05 * truth[2]
