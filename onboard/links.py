@@ -150,6 +150,7 @@ class GcsLink:
         self.frames_dropped = 0
         self.rejected_before = 0  # signing rejections of connections already closed
         self.datagrams_oversized = 0
+        self.signing_floor = 0  # signing timestamps never go below this (saved across restarts)
         self._tlog_opened = False
         from protocol.hil_codec import FrameReader
 
@@ -219,10 +220,23 @@ class GcsLink:
             self.conn = None
             return False
         self._tlog_opened = True
+        self._apply_signing_floor()
         self.opens += 1
         if self.opens > 1:
             self.log(f"arc-onboard: GCS link {self.spec} reopened")
         return True
+
+    def _apply_signing_floor(self) -> None:
+        signing = self.conn.mav.signing
+        if signing.secret_key is not None and signing.timestamp < self.signing_floor:
+            signing.timestamp = self.signing_floor
+
+    @property
+    def signing_timestamp(self) -> int:
+        """The next signing timestamp (10 us units since 2015), never less than ``signing_floor``."""
+        if self.conn is not None and self.conn.mav.signing.secret_key is not None:
+            return max(self.conn.mav.signing.timestamp, self.signing_floor)
+        return self.signing_floor
 
     def maybe_reopen(self, now: float) -> bool:
         """Try to reopen a lost link, at most every ``retry_s``; True when it is up (again)."""
@@ -251,6 +265,8 @@ class GcsLink:
         guard = getattr(conn, "signing_guard", None)
         if guard is not None:
             self.rejected_before += guard.rejected
+        if conn.mav.signing.secret_key is not None:
+            self.signing_floor = max(self.signing_floor, conn.mav.signing.timestamp)
         try:
             conn.close()
         except Exception:
@@ -271,6 +287,7 @@ class GcsLink:
             detach(self.conn)
         else:
             attach(self.conn, key, accept_unsigned=self.accept_unsigned)
+            self._apply_signing_floor()
 
     # ------------------------------------------------------------------ traffic
     def _read(self):

@@ -164,6 +164,10 @@ class OnboardNode:
                     self.log(f"arc-onboard: {exc}; signing off")
         self.gcs: GcsLink | None = None
         self._initial_key = key
+        # Signing timestamps must only grow, even across a restart on a computer without a real-time
+        # clock: the last one is saved, and the next run starts 10 s (1e6 units) past it.
+        saved_stamp = saved.get("signing_timestamp") if saved else None
+        self._signing_floor = int(saved_stamp) + 1_000_000 if isinstance(saved_stamp, int) and saved_stamp > 0 else 0
         self.telemetry: TelemetryScheduler | None = None
 
         # Failsafes and counters.
@@ -200,7 +204,10 @@ class OnboardNode:
         if self.saver is None:
             return
         self.last_save_t = self.core.t
-        self.saver.submit({"params": dict(self.param_server.values), **self.core.snapshot()})
+        state = {"params": dict(self.param_server.values), **self.core.snapshot()}
+        if self.gcs is not None and self.gcs.key is not None:
+            state["signing_timestamp"] = self.gcs.signing_timestamp
+        self.saver.submit(state)
 
     # ================================================================= GCS output
     def statustext(self, severity: int, text: str) -> None:
@@ -293,6 +300,7 @@ class OnboardNode:
         policy = self._accept_unsigned
         self.gcs = GcsLink(self.config.gcs, self.config.system_id, key=self._initial_key, accept_unsigned=policy,
                            tlog=self.config.tlog, secure=self.config.gcs_secure, log=self.log)
+        self.gcs.signing_floor = self._signing_floor
         self.gcs.open()
         profile = STREAMS_SERIAL if self.gcs.kind == "serial" else STREAMS_FAST
         self.telemetry = TelemetryScheduler(profile, self.gcs.capacity, signed=self._initial_key is not None)

@@ -192,3 +192,22 @@ def test_the_gcs_is_told_in_statustext_that_another_airframes_state_was_not_appl
         text = "".join(chunks[msg.id])
         assert msg.id != 0 and len(chunks[msg.id]) > 1  # longer than 50 characters: chunked as MAVLink 2 says
         assert "'some-hexa'" in text and "'hummingbird-plus'" in text and msg.severity == mavlink.MAV_SEVERITY_WARNING
+
+
+def test_signing_timestamps_keep_growing_across_a_restart_even_with_the_clock_at_1970(tmp_path, monkeypatch):
+    from protocol.signing import key_from_passphrase
+
+    key = key_from_passphrase("k")
+    first = node(tmp_path, signing_key=key)
+    first.config.gcs = "udpin:127.0.0.1:0"
+    first.open_gcs()
+    first.gcs.conn.mav.signing.timestamp = 5 * 10**12  # a clock that had been set right
+    first.close()
+    monkeypatch.setattr("time.time", lambda: 0.0)  # no real-time clock on the next boot
+    second = node(tmp_path, signing_key=key)
+    second.config.gcs = "udpin:127.0.0.1:0"
+    try:
+        second.open_gcs()
+        assert second.gcs.conn.mav.signing.timestamp > 5 * 10**12
+    finally:
+        second.close()
