@@ -72,7 +72,7 @@ class RateMRAC:
         self.estimate = [0.0] * n_params
         if inertia0 is not None:
             self.set_estimate(inertia0)
-        self.modification = None  # callable(estimate, step, error_norm, dt) -> new estimate, see onboard/modifications.py
+        self.modification = None  # callable(estimate, step, ex, ey, ez, dt) -> new estimate, see onboard/modifications.py
         self.reset_tracking()
 
     # ----------------------------------------------------------------- settings
@@ -179,11 +179,17 @@ class RateMRAC:
             else:
                 self.estimate = self.modification(j, step, ex, ey, ez, dt)
 
-        # Advance the actuator-model reference to the next sample.
+        # Advance the actuator-model reference to the next sample, exactly: over the step the
+        # reference rises linearly (w_ref_dot = a constant, the reference model's mean acceleration),
+        # so w_m = G w_ref obeys w_m' = (w_ref(s) - w_m) / tau_m with w_ref(s) = w_ref + a s, whose
+        # solution at s = dt is  w_m + beta (w_ref - w_m) + a (dt - tau_m beta).  The last term is the
+        # motors' response within the step (a zero-order-hold model of it lagged the plant by one
+        # sample and biased the estimate high, e.g. 30 % on square-wave yaw at K = 0.1).
         if beta < 1.0:
-            wm[0] += (wrx - wm[0]) * beta
-            wm[1] += (wry - wm[1]) * beta
-            wm[2] += (wrz - wm[2]) * beta
+            lead = dt - self.actuator_tau * beta
+            wm[0] += (wrx - wm[0]) * beta + ax * lead
+            wm[1] += (wry - wm[1]) * beta + ay * lead
+            wm[2] += (wrz - wm[2]) * beta + az * lead
         return tx, ty, tz
 
     def lyapunov(self, inertia_true) -> float:
