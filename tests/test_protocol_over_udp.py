@@ -146,7 +146,7 @@ def test_full_fetch_completes_through_gap_fill_when_param_values_are_lost(gcs_ov
     # THEN it has every value the vehicle holds, after really losing five datagrams
     assert values == server.values
     assert sorted(param_value_index(f) for f in relay.dropped) == [0, 5, 6, 6, last]
-    assert isinstance(values["ARC_CTRL"], int) and values["MASS_LAMBDA"] == float32(0.999)
+    assert isinstance(values["ARC_CTRL"], int) and values["MASS_LAMBDA"] == float32(0.998)
 
 
 def test_fetch_gives_up_after_three_tries_of_a_lost_index(gcs_over):

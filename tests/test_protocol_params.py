@@ -24,7 +24,7 @@ def test_table_holds_the_specified_parameters():
     expected = {
         "ARC_K": ("REAL32", 1.0, 0, 100), "ARC_GAMMA": ("REAL32", 1.0, 0, 1000), "ARC_CTRL": ("INT32", 1, 0, 2),
         "ARC_REF_TAU": ("REAL32", 0.1, 0.005, 5), "ARC_PARAMS": ("INT32", 3, 3, 6), "ARC_MOD": ("INT32", 0, 0, 4),
-        "MASS_LAMBDA": ("REAL32", 0.999, 0.9, 1), "MASS_INIT": ("REAL32", 1.0, 0.01, 100),
+        "MASS_LAMBDA": ("REAL32", 0.998, 0.9, 1), "MASS_INIT": ("REAL32", 1.0, 0.01, 100),
         "SYSID_THISMAV": ("INT32", 1, 1, 255),
     }
     for name, (ptype, default, lo, hi) in expected.items():
