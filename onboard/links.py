@@ -314,7 +314,16 @@ class GcsLink:
             if found and conn.udp_server:
                 _remember_client(conn, addr)
             return len(data)
-        data = conn.recv(STREAM_CHUNK)
+        sock = getattr(conn, "port", None) if self.endpoint.kind in ("tcp", "tcpin") else None
+        if sock is None:  # serial, or tcpin before its client came (pymavlink accepts inside recv)
+            data = conn.recv(STREAM_CHUNK)
+        else:
+            try:
+                data = sock.recv(STREAM_CHUNK)
+            except (BlockingIOError, InterruptedError):
+                return 0
+            if not data:  # EOF (pymavlink cannot tell it from "nothing yet"): listen / connect again
+                raise ConnectionResetError("the GCS closed the TCP connection")
         if not data:
             return 0
         self.reader.feed(data)

@@ -116,3 +116,19 @@ def test_parameters_and_commands_over_tcp(tmp_path):
         ack = send_command(rig.gcs, VEHICLE, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, [1])
         assert ack.result == mavlink.MAV_RESULT_ACCEPTED
         assert rig.wait(lambda m: m.get_type() == "HEARTBEAT" and m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED, 5)
+
+
+def test_a_tcp_gcs_that_disconnects_can_connect_again(tmp_path):
+    with OnboardRig(tmp_path, gcs="tcp") as rig:
+        assert ParamClient(rig.gcs.mav.send, *VEHICLE).set(rig.gcs, "ARC_K", 2.0) == 2.0
+        rig.gcs.close()  # the GCS goes away (EOF on the onboard's side)
+        deadline = time.monotonic() + 20
+        while True:
+            try:
+                rig.gcs = open_link(f"tcp:127.0.0.1:{rig.gcs_port}", 255, 190)
+                break
+            except Exception:
+                assert time.monotonic() < deadline
+                time.sleep(0.2)
+        assert ParamClient(rig.gcs.mav.send, *VEHICLE).get(rig.gcs, "ARC_K", timeout=2.0) == 2.0
+        assert rig.onboard.poll() is None
