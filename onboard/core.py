@@ -21,7 +21,13 @@ import math
 from onboard import flight
 from onboard.allocation import Allocator
 from onboard.attitude_hold import AltitudeHold, AttitudeHold, quaternion_from_euler
+from onboard.angular_accel import AngularAccelerationKF
 from onboard.baseline import ProportionalRateController
+from onboard.composite import CompositeMRAC
+from onboard.drift_monitor import DriftMonitor
+from onboard.excitation_monitor import ExcitationMonitor
+from onboard.modifications import make_modification
+from onboard.torque_bound import TorqueBound, TorqueCapacity
 from onboard.excitation import IN_FLIGHT, TEST_STAND
 from onboard.mass_estimator import MassEstimator, MassMode, calibrate_kn
 from onboard.motor_gain import MotorGainEstimator
@@ -34,6 +40,10 @@ RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 # The hover form of the mass estimator (eq. 6.9) assumes z_ddot = 0: it learns only while the
 # measured vertical acceleration is below this (m/s^2).
 HOVER_ACCEL_GATE = 0.1
+# The drift monitor counts an axis as excited while its reference acceleration is above
+# EXCITATION_ACCEL (rad/s^2), and for EXCITATION_HOLD_S (s) after.
+EXCITATION_ACCEL = 0.2
+EXCITATION_HOLD_S = 3.0
 # A mass estimate that keeps moving for this long (s) is flagged as drifting (not a payload step).
 DRIFT_PERSISTENCE_S = 4.0
 
@@ -67,6 +77,13 @@ class OnboardCore:
             self.statustext(mavlink.MAV_SEVERITY_INFO, f"ARC: resumed inertia {_fmt(self.mrac.estimate)}")
         else:
             self.mrac.set_estimate(init)
+        self.rate_ctrl = self.mrac
+        self._build_rate_controller()
+        n = self.mrac.n_params
+        self.excitation = ExcitationMonitor(n)
+        self.drift = DriftMonitor(n)
+        self.monitor_trips = 0
+        self._excited_until = [-1.0, -1.0, -1.0]
         self.baseline = ProportionalRateController(p["ARC_P_RATE"])
         self.attitude_hold = AttitudeHold(p["ARC_ATT_P"], max_rate=(4.0, 4.0, 2.0))
         # Thrust limits keep torque headroom at both ends (the allocator gives thrust priority).
@@ -131,12 +148,41 @@ class OnboardCore:
         """The thrust constant of the mass estimator: MASS_KN when set (thesis 6.3 case II), else allocation's."""
         return self.params["MASS_KN"] if self.params["MASS_KN"] > 0.0 else self.kn
 
+    def _build_rate_controller(self) -> None:
+        """MRAC with the modification ARC_MOD selects (sec. 4.4.2), wrapped in composite adaptation
+        (sec. 5.3.5) when ARC_CTRL = 2.  Rebuilt when one of their parameters changes."""
+        p = self.params
+        mrac = self.mrac
+        init = [p["ARC_JXX_INIT"], p["ARC_JYY_INIT"], p["ARC_JZZ_INIT"]] + [0.0] * (mrac.n_params - 3)
+        modification = make_modification(int(p["ARC_MOD"]), deadzone=p["ARC_DZ"], sigma=p["ARC_SIGMA"],
+                                          nominal=init, gamma=mrac.gamma, j_min=p["ARC_J_MIN"],
+                                          j_max=p["ARC_J_MAX"], n_params=mrac.n_params)
+        if int(p["ARC_CTRL"]) == 2:
+            if not isinstance(self.rate_ctrl, CompositeMRAC):
+                noise = 0.005  # rad/s, the gyro noise the filter assumes (its R)
+                self.rate_ctrl = CompositeMRAC(mrac, gamma_rls=p["ARC_GAMMA_RLS"], rls_r=2e-6,
+                                               kf=AngularAccelerationKF(r_meas=noise * noise, q_accel=300.0, lag=20),
+                                               modification=modification)
+            else:
+                self.rate_ctrl.set_modification(modification)
+                self.rate_ctrl.set_gamma_rls(p["ARC_GAMMA_RLS"])
+        else:
+            self.rate_ctrl = mrac
+            mrac.modification = modification
+        self.modification = modification
+        self.torque_bound = TorqueBound(mrac.k_gain, [max(g, 1e-9) for g in mrac.gamma],
+                                        [max(p["ARC_J_MIN"], 1e-9)] * 3, [p["ARC_J_MAX"]] * 3,
+                                        mrac.n_params, TorqueCapacity.from_allocator(self.allocator))
+
     def apply_param(self, name: str, value: float) -> None:
         """Push an accepted parameter value into the algorithms (the one place that does)."""
         p = self.params
         p[name] = value
         if name in ("ARC_K", "ARC_GAMMA"):
             self.mrac.set_gains(p["ARC_K"], p["ARC_GAMMA"])
+            self._build_rate_controller()
+        elif name in ("ARC_CTRL", "ARC_MOD", "ARC_DZ", "ARC_SIGMA", "ARC_J_MIN", "ARC_J_MAX", "ARC_GAMMA_RLS"):
+            self._build_rate_controller()
         elif name == "ARC_REF_TAU":
             self.mrac.reference.set_tau(value)
         elif name == "ARC_MOT_TAU":
@@ -212,7 +258,10 @@ class OnboardCore:
         what = what or 7
         p = self.params
         if what & 1:
-            self.mrac.set_estimate([p["ARC_JXX_INIT"], p["ARC_JYY_INIT"], p["ARC_JZZ_INIT"]])
+            init = [p["ARC_JXX_INIT"], p["ARC_JYY_INIT"], p["ARC_JZZ_INIT"]] + [0.0] * (self.mrac.n_params - 3)
+            self.rate_ctrl.set_estimate(init)
+            self.drift.release()
+            self.excitation.reset()
         if what & 2:
             self.mass.reset(p["MASS_INIT"], p["MASS_P0"])
             self.mass_learned = False
@@ -248,6 +297,7 @@ class OnboardCore:
         if params[0] >= 0.5:
             verdict = self.supervisor.start_calibration(self.t, self.manoeuvre.duration)
             if verdict.accepted:
+                self.drift.release()  # new excitation: let the law learn again
                 self.calibration_requester = (msg.get_srcSystem(), msg.get_srcComponent())
                 return mavlink.MAV_RESULT_IN_PROGRESS, 0, "ARC: calibration manoeuvre started"
             return self._ack(verdict)
@@ -347,11 +397,19 @@ class OnboardCore:
 
         # ---- rate controller
         armed = sup.armed
-        self.adapting = adapt = (armed and thrust > self.params["ARC_THR_MIN"]
-                                 and (self.airborne or self.test_stand)
-                                 and int(self.params["ARC_CTRL"]) == 1)
-        mrac_torque = self.mrac.update(rate_des[0], rate_des[1], rate_des[2], p, q, r, dt, adapt)
-        if int(self.params["ARC_CTRL"]) == 0:
+        ctrl_kind = int(self.params["ARC_CTRL"])
+        monitor = int(self.params["ARC_MON"])
+        gate = armed and thrust > self.params["ARC_THR_MIN"] and (self.airborne or self.test_stand)
+        self.adapting = adapt = gate and ctrl_kind != 0 and not (monitor == 2 and self.drift.frozen)
+        speeds_meas = self.rotor_meas if (self.rotor_meas is not None and t - self.rotor_meas_t < 0.05) else None
+        if ctrl_kind == 2:
+            speeds = speeds_meas if speeds_meas is not None else self._model_speeds()
+            self.rate_ctrl.observe_torque(*self.allocator.wrench(speeds)[:3])
+        rate_ctrl = self.rate_ctrl
+        mrac_torque = rate_ctrl.update(rate_des[0], rate_des[1], rate_des[2], p, q, r, dt, adapt)
+        if gate and ctrl_kind != 0:
+            self._monitor(dt, monitor)
+        if ctrl_kind == 0:
             torque = self.baseline.update(p, q, r, rate_des[0], rate_des[1], rate_des[2])
         else:
             torque = mrac_torque
@@ -361,7 +419,6 @@ class OnboardCore:
         self.thrust = thrust
 
         # ---- allocation and motors
-        speeds_meas = self.rotor_meas if (self.rotor_meas is not None and t - self.rotor_meas_t < 0.05) else None
         if armed and thrust > 0.0:
             speeds = self.allocator.allocate(torque[0], torque[1], torque[2], thrust)
             self.saturated = self.allocator.saturated
@@ -380,8 +437,7 @@ class OnboardCore:
 
         # ---- estimators fed by what the motors really do
         if speeds_meas is None:  # no ESC telemetry: the commanded speeds through the motor model (7.2.1)
-            gains = self.motor_gain.gains
-            speeds_meas = [m * k for m, k in zip(self.motor_gain.model, gains)]
+            speeds_meas = self._model_speeds()
         sum_sq = 0.0
         for n in speeds_meas:
             sum_sq += n * n
@@ -399,6 +455,67 @@ class OnboardCore:
         if self.kn_calibration is not None:
             self._kn_calibration_step(speeds_meas)
 
+
+    def _torque_bound_check(self):
+        """Eq. 5.51 from the current error, estimate and manoeuvre against the torque the rotors can
+        give at the current thrust: (bound, available) in Nm (telemetry rate, not per step)."""
+        e = self.rate_ctrl.error
+        eta1 = max(abs(x) for x in self.rate_des) if self.rate_des else 0.0
+        if self.supervisor.calibrating:
+            eta1 = max(eta1, max(self.manoeuvre.amplitude))
+            eta2 = max(2.0 * math.pi * a / per for a, per in zip(self.manoeuvre.amplitude, self.manoeuvre.period))
+        else:
+            eta2 = eta1 / self.params["ARC_REF_TAU"]
+        est = [max(x, 1e-9) if i < 3 else x for i, x in enumerate(self.mrac.estimate)]
+        try:
+            result = self.torque_bound.check(math.sqrt(sum(x * x for x in e)), est, eta1, eta2, self.thrust)
+        except (ValueError, ZeroDivisionError, OverflowError):
+            return 0.0, 0.0
+        return result.bound, result.available
+
+    def _model_speeds(self):
+        """Rotor speeds the motor model predicts for the commands (gain x unit-gain PT1)."""
+        return [m * k for m, k in zip(self.motor_gain.model, self.motor_gain.gains)]
+
+    def _monitor(self, dt: float, mode: int) -> None:
+        """Excitation (sec. 5.2) and drift/bursting monitors; mode ARC_MON: 1 warn, 2 also freeze
+        the adaptation and restore the last converged estimate."""
+        ctrl = self.rate_ctrl
+        ref = ctrl.reference
+        rr = ctrl.ref_rate
+        exc = self.excitation
+        exc.update(rr[0], rr[1], rr[2], ref.accel_x, ref.accel_y, ref.accel_z, ctrl.estimate, dt)
+        if mode == 0:
+            return
+        # "Excited" for the drift check: the windowed PE measure, or a reference acceleration on the
+        # axis within the last EXCITATION_HOLD_S (the windowed measure lags the start of a manoeuvre,
+        # while the estimate starts learning at once).
+        t = self.t
+        until = self._excited_until
+        if abs(ref.accel_x) > EXCITATION_ACCEL:
+            until[0] = t + EXCITATION_HOLD_S
+        if abs(ref.accel_y) > EXCITATION_ACCEL:
+            until[1] = t + EXCITATION_HOLD_S
+        if abs(ref.accel_z) > EXCITATION_ACCEL:
+            until[2] = t + EXCITATION_HOLD_S
+        axes = (t < until[0], t < until[1], t < until[2])
+        excited = exc.excited
+        if len(excited) == 3:
+            excited = [excited[0] or axes[0], excited[1] or axes[1], excited[2] or axes[2]]
+        else:
+            anyaxis = axes[0] or axes[1] or axes[2]
+            excited = [excited[c] or (axes[c] if c < 3 else anyaxis) for c in range(len(excited))]
+        e = ctrl.error
+        if self.drift.update(ctrl.estimate, e[0], e[1], e[2], excited, exc.converged_estimate, dt):
+            self.monitor_trips += 1
+            self.monitor_trip_t = self.t
+            self.monitor_trip_error = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+            restore = self.drift.restore_estimate
+            if mode == 2 and restore is not None:
+                ctrl.set_estimate(restore)
+            action = "adaptation frozen, estimate restored" if mode == 2 else "warning only (ARC_MON=1)"
+            self.statustext(mavlink.MAV_SEVERITY_WARNING, f"ARC: {self.drift.reason}"[:50])
+            self.statustext(mavlink.MAV_SEVERITY_WARNING, f"ARC: {action}")
 
     def _check_mass(self) -> None:
         """Plausibility monitor (ch. 6, case II): flag an estimate outside the airframe's physical
@@ -536,10 +653,11 @@ class OnboardCore:
             return [mav.attitude_encode(t_ms, roll, pitch, yaw, p, q, r)]
         if name == "ARC_INERTIA":
             products = list(est[3:6]) if len(est) == 6 else [0.0, 0.0, 0.0]
-            adapting = 0x7 if self.adapting else 0
-            return [mav.arc_inertia_encode(t_ms, list(est[:3]), products, [0.0, 0.0, 0.0], 0, adapting,
-                                           int(self.params["ARC_CTRL"]), int(self.params["ARC_MOD"]),
-                                           self.mrac.n_params)]
+            exc = self.excitation
+            return [mav.arc_inertia_encode(t_ms, [_finite(x) for x in est[:3]], [_finite(x) for x in products],
+                                           [_finite(x) for x in exc.axis_excitation], exc.converged_mask,
+                                           0x7 if self.adapting else 0, int(self.params["ARC_CTRL"]),
+                                           int(self.params["ARC_MOD"]), self.mrac.n_params)]
         if name == "ARC_MASS":
             m = self.mass
             flags = ((1 if self.mass_learning else 0) | (0 if self.mass_plausible or not self.mass_learned else 2)
@@ -551,8 +669,12 @@ class OnboardCore:
             return [mav.arc_rate_loop_encode(t_ms, list(self.rate_des), list(self.mrac.model_rate), list(self.gyro),
                                              list(self.torque), self.thrust)]
         if name == "ARC_MONITOR":
-            flags = (32 if self.saturated else 0) | (0 if self.mass_plausible or not self.mass_learned else 8)
-            return [mav.arc_monitor_encode(t_ms, flags, 0.0, 0.0, 0.0, 0)]
+            flags = ((32 if self.saturated else 0) | (0 if self.mass_plausible or not self.mass_learned else 8)
+                     | self.drift.flags)
+            bound, available = self._torque_bound_check()
+            if bound > available:
+                flags |= 16
+            return [mav.arc_monitor_encode(t_ms, flags, _finite(bound), _finite(available), 0.0, 0)]
         if name == "NAMED_VALUE_FLOAT":
             out = [mav.named_value_float_encode(t_ms, label.encode(), float(value))
                    for label, value in (("ARC_JXX", est[0]), ("ARC_JYY", est[1]), ("ARC_JZZ", est[2]))]
