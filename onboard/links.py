@@ -322,7 +322,13 @@ class GcsLink:
                 data = sock.recv(STREAM_CHUNK)
             except (BlockingIOError, InterruptedError):
                 return 0
-            if not data:  # EOF (pymavlink cannot tell it from "nothing yet"): listen / connect again
+            if not data:  # EOF (pymavlink cannot tell it from "nothing yet")
+                if self.endpoint.kind == "tcpin":  # keep listening; the next GCS is accepted at once
+                    sock.close()
+                    conn.port = None
+                    conn.fd = conn.listen.fileno()
+                    self.log(f"arc-onboard: GCS disconnected from {self.spec}; listening")
+                    return 0
                 raise ConnectionResetError("the GCS closed the TCP connection")
         if not data:
             return 0
