@@ -21,8 +21,9 @@ run once, with the scalar ``onboard.flight`` and ``onboard.excitation`` objects 
 
 Parameters are the ARC_* names of ``protocol.params``; each may be a scalar or an (N,) array
 (ARC_PARAMS, ARC_MOD and ARC_CTRL must be the same for the whole batch).  Not vectorised (yet):
-in-flight modes (attitude/altitude hold, mass RLS), the projection modification (ARC_MOD 4) and
-composite adaptation (ARC_CTRL 2).
+in-flight modes (attitude/altitude hold, mass RLS), the projection modification (ARC_MOD 4),
+composite adaptation (ARC_CTRL 2) and the drift monitor's freeze (ARC_MON 2; with ARC_MON 0 or 1
+the core's excitation and drift monitors only observe, so the control is the same).
 
 Pure: no I/O, no clock; numpy only.
 """
@@ -92,6 +93,8 @@ class BatchTestStandController:
         if self.mod not in (MOD_NONE, MOD_DEADZONE, MOD_SIGMA, MOD_EMOD):
             raise NotImplementedError("batch: ARC_MOD 0..3 (the projection is not vectorised)")
         self.smooth = bool(smooth_deadzone)
+        if _uniform(p.get("ARC_MON", 0), "ARC_MON") == 2:
+            raise NotImplementedError("batch: ARC_MON 2 (freeze on drift) is not vectorised; 0 and 1 only observe")
         self.k_gain = _vec(p["ARC_K"], n, "ARC_K")
         self.gamma = _vec(p["ARC_GAMMA"], n, "ARC_GAMMA")
         self.ref_tau = _vec(p["ARC_REF_TAU"], n, "ARC_REF_TAU")
@@ -148,6 +151,7 @@ class BatchTestStandController:
         self.ref_gain = self.ref_alpha / dt
         self.act_alpha = np.array([1.0 if float(t) <= 0.0 else 1.0 - math.exp(-dt / float(t)) for t in self.act_tau])
         self.act_lagged = self.act_alpha < 1.0
+        self.act_lead = np.array([dt - float(t) * float(b) for t, b in zip(self.act_tau, self.act_alpha)])
         self.all_lagged = bool(self.act_lagged.all())
         self.mg_a = np.array([1.0 - math.exp(-dt / float(t)) if float(t) > 0.0 else 1.0 for t in self.act_tau])
         if self.mod == MOD_SIGMA:
@@ -292,11 +296,13 @@ class BatchTestStandController:
             step = -self.gamma * (ff[0:n] * ex + ff[n:2 * n] * ey + ff[2 * n:3 * n] * ez) * dt
             new = self._modify(j, step, ex, ey, ez, dt)
             self.estimate = new if adapt is True else np.where(adapt, new, j)
-        # advance the actuator-model reference to the next sample (where the actuator lags)
+        # advance the actuator-model reference to the next sample, exactly (RateMRAC: the reference
+        # rises linearly over the step, so w_m gains beta (w_ref - w_m) + a (dt - tau_m beta))
+        lead = self.act_lead
         if self.all_lagged:
-            wm += (wr - wm) * beta
+            wm += (wr - wm) * beta + acc * lead
         elif self.act_lagged.any():
-            self.model_rate = np.where(self.act_lagged, wm + (wr - wm) * beta, wr)
+            self.model_rate = np.where(self.act_lagged, wm + (wr - wm) * beta + acc * lead, wr)
         else:
             self.model_rate = wr
         return tau

@@ -27,7 +27,8 @@ TOL = 1e-9
 
 def params(**overrides):
     values = {p.name: coerce(p, p.default) for p in PARAMS}
-    values.update({"ARC_K": 1.0, "ARC_GAMMA": 1.0})
+    # ARC_MON 1: the drift monitor warns only (the batch does not vectorise its freeze, ARC_MON 2)
+    values.update({"ARC_K": 1.0, "ARC_GAMMA": 1.0, "ARC_MON": 1})
     values.update(overrides)
     return values
 
@@ -119,8 +120,9 @@ def test_a_batch_of_different_vehicles_follows_each_scalar_run():
 def test_modifications_follow_the_scalar_ones(mod, extra):
     # GIVEN the dead-zone, sigma and e-modification of onboard.modifications on the scalar MRAC
     p = params(ARC_MOD=mod, ARC_GAMMA=2.0, **extra)
+    # (the core builds the same modification from ARC_MOD; set it explicitly so the test does not depend on that)
     scalar = Scalar(p, modification=make_modification(mod, deadzone=p["ARC_DZ"], sigma=p["ARC_SIGMA"],
-                                                      gamma=p["ARC_GAMMA"], n_params=3))
+                                                      gamma=[p["ARC_GAMMA"]] * 3, n_params=3))
     batch = Batch(p, 1)
     compare([scalar], batch, 4000)
     assert batch.ctrl.estimate[0, 0] > 0.0
@@ -129,7 +131,7 @@ def test_modifications_follow_the_scalar_ones(mod, extra):
 def test_noisy_batches_are_deterministic_for_a_seed_and_differ_across_seeds():
     def run(seed):
         plant = BatchPlant(PATH, 4, gyro_noise=0.02, seed=seed)
-        ctrl = BatchTestStandController(load_airframe(PATH), params(), 4)
+        ctrl = BatchTestStandController(load_airframe(PATH), params(), 4)  # noqa: F841
         for k in range(1500):
             if k % 4 == 0:
                 ctrl.on_esc(plant.esc_rpm(), plant.time_us)

@@ -340,10 +340,11 @@ def reference_mrac_update(m, des_x, des_y, des_z, p, q, r, dt, adapt=True):
                 j[c] += step[c]
         else:
             m.estimate = m.modification(j, step, ex, ey, ez, dt)
-    if beta < 1.0:
-        wm[0] += (wrx - wm[0]) * beta
-        wm[1] += (wry - wm[1]) * beta
-        wm[2] += (wrz - wm[2]) * beta
+    if beta < 1.0:  # the exact advance of a752b55
+        lead = dt - m.actuator_tau * beta
+        wm[0] += (wrx - wm[0]) * beta + ax * lead
+        wm[1] += (wry - wm[1]) * beta + ay * lead
+        wm[2] += (wrz - wm[2]) * beta + az * lead
     return tx, ty, tz
 
 
