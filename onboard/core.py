@@ -28,7 +28,7 @@ from onboard.drift_monitor import DriftMonitor
 from onboard.excitation_monitor import ExcitationMonitor
 from onboard.modifications import make_modification
 from onboard.torque_bound import TorqueBound, TorqueCapacity
-from onboard.excitation import IN_FLIGHT, TEST_STAND
+from onboard.excitation import manoeuvre
 from onboard.mass_estimator import MassEstimator, MassMode, calibrate_kn
 from onboard.motor_gain import MotorGainEstimator
 from onboard.mrac import RateMRAC
@@ -104,7 +104,7 @@ class OnboardCore:
         self.kn_estimate = None
         self.motor_gain = MotorGainEstimator(self.n_rotors, airframe.max_speed)
         self.supervisor = flight.FlightSupervisor(test_stand=test_stand)
-        self.manoeuvre = TEST_STAND if test_stand else IN_FLIGHT
+        self.manoeuvre = manoeuvre(test_stand, p["ARC_CAL_AXES"], p["ARC_CAL_SHAPE"], p["ARC_CAL_LOOP"])
 
         self.calibration_requester = None
 
@@ -170,9 +170,10 @@ class OnboardCore:
             self.rate_ctrl = mrac
             mrac.modification = modification
         self.modification = modification
-        self.torque_bound = TorqueBound(mrac.k_gain, [max(g, 1e-9) for g in mrac.gamma],
-                                        [max(p["ARC_J_MIN"], 1e-9)] * 3, [p["ARC_J_MAX"]] * 3,
-                                        mrac.n_params, TorqueCapacity.from_allocator(self.allocator))
+        j_lo = max(p["ARC_J_MIN"], 1e-9)
+        self.torque_bound = TorqueBound(mrac.k_gain, [max(g, 1e-9) for g in mrac.gamma], [j_lo] * 3,
+                                        [max(p["ARC_J_MAX"], 2.0 * j_lo)] * 3, mrac.n_params,
+                                        TorqueCapacity.from_allocator(self.allocator), sigma_j_inf=j_lo)
 
     def apply_param(self, name: str, value: float) -> None:
         """Push an accepted parameter value into the algorithms (the one place that does)."""
@@ -181,6 +182,8 @@ class OnboardCore:
         if name in ("ARC_K", "ARC_GAMMA"):
             self.mrac.set_gains(p["ARC_K"], p["ARC_GAMMA"])
             self._build_rate_controller()
+        elif name in ("ARC_CAL_AXES", "ARC_CAL_SHAPE", "ARC_CAL_LOOP"):
+            self.manoeuvre = manoeuvre(self.test_stand, p["ARC_CAL_AXES"], p["ARC_CAL_SHAPE"], p["ARC_CAL_LOOP"])
         elif name in ("ARC_CTRL", "ARC_MOD", "ARC_DZ", "ARC_SIGMA", "ARC_J_MIN", "ARC_J_MAX", "ARC_GAMMA_RLS"):
             self._build_rate_controller()
         elif name == "ARC_REF_TAU":
@@ -295,7 +298,7 @@ class OnboardCore:
 
     def _cmd_calibrate(self, params, msg):
         if params[0] >= 0.5:
-            verdict = self.supervisor.start_calibration(self.t, self.manoeuvre.duration)
+            verdict = self.supervisor.start_calibration(self.t, math.inf if self.manoeuvre.repeat else self.manoeuvre.duration)
             if verdict.accepted:
                 self.drift.release()  # new excitation: let the law learn again
                 self.calibration_requester = (msg.get_srcSystem(), msg.get_srcComponent())
@@ -364,7 +367,7 @@ class OnboardCore:
                 self.yaw_sp = _yaw(self.quat)
             roll_off = pitch_off = 0.0
             ff = [0.0, 0.0, 0.0]
-            if sup.calibrating:
+            if sup.calibrating and self.manoeuvre.shape != "multisine":
                 axis, rate, angle = self.manoeuvre.setpoint(sup.calibration_time(t))
                 if axis == 0:
                     roll_off, ff[0] = angle, rate
@@ -552,11 +555,7 @@ class OnboardCore:
         return self.mass_fallback
 
     def _calibration_rates(self, t):
-        axis, rate, _angle = self.manoeuvre.setpoint(self.supervisor.calibration_time(t))
-        out = [0.0, 0.0, 0.0]
-        if axis >= 0:
-            out[axis] = rate
-        return tuple(out)
+        return self.manoeuvre.rates(self.supervisor.calibration_time(t))
 
     def _auto_pilot(self, t: float) -> None:
         """--auto: arm, take off, calibrate, hover, without a GCS."""
@@ -568,7 +567,7 @@ class OnboardCore:
             sup.arm(True, on_ground=True)
             self.mrac.reset_tracking()
             if self.test_stand:
-                sup.start_calibration(t, self.manoeuvre.duration)
+                sup.start_calibration(t, math.inf if self.manoeuvre.repeat else self.manoeuvre.duration)
                 self.auto_stage = 3
             else:
                 sup.takeoff(self.takeoff_altitude, self.altitude)
@@ -577,7 +576,7 @@ class OnboardCore:
             self.auto_stage = 2
             self._hover_since = t
         elif stage == 2 and t - self._hover_since >= 1.0:
-            sup.start_calibration(t, self.manoeuvre.duration)
+            sup.start_calibration(t, math.inf if self.manoeuvre.repeat else self.manoeuvre.duration)
             self.statustext(mavlink.MAV_SEVERITY_INFO, "ARC: calibration manoeuvre started")
             self.auto_stage = 3
 

@@ -18,6 +18,7 @@ Pure: a function of the manoeuvre time only.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -32,6 +33,8 @@ class CalibrationManoeuvre:
     gap: float = 1.0                     # s of rest after each axis
     lead: float = 1.0                    # s of rest before the first axis
     axes: tuple = (0, 1, 2)
+    shape: str = "sine"                  # "sine" doublets, or "square" pulses as in thesis fig. 5.9
+    repeat: bool = False                 # start again when done (the thesis's 600 s bursting run)
 
     @property
     def duration(self) -> float:
@@ -50,20 +53,49 @@ class CalibrationManoeuvre:
     def setpoint(self, t: float):
         """(axis, rate, angle) at manoeuvre time t: the excited axis (-1 at rest), its rate (rad/s)
         and the matching angle offset (rad, zero at the start and end of every period)."""
+        if self.repeat and t >= self.duration:
+            t = math.fmod(t, self.duration)
+        if self.shape == "multisine":
+            raise ValueError("a multisine excites every axis at once: use rates()")
         for axis, start, end in self.windows():
             if start <= t < end:
                 period = self.period[axis]
                 amp = self.amplitude[axis]
                 k, phase_t = divmod(t - start, period)
                 sign = 1.0 if int(k) % 2 == 0 else -1.0
+                if self.shape == "square":
+                    half = 0.5 * period
+                    rate = sign * amp if phase_t < half else -sign * amp
+                    angle = sign * amp * (phase_t if phase_t < half else period - phase_t)
+                    return axis, rate, angle
                 w = 2.0 * math.pi / period
                 rate = sign * amp * math.sin(w * phase_t)
                 angle = sign * amp / w * (1.0 - math.cos(w * phase_t))
                 return axis, rate, angle
         return -1, 0.0, 0.0
 
+    def rates(self, t: float):
+        """(p, q, r) of the manoeuvre at time t (rad/s): one axis at a time, or, for the "multisine"
+        shape, all three at once with distinct frequencies (the rich excitation the six-parameter
+        law needs to tell the products of inertia apart: the PE condition of sec. 5.2)."""
+        if self.shape == "multisine":
+            if t < self.lead or (not self.repeat and t >= self.duration):
+                return 0.0, 0.0, 0.0
+            s = t - self.lead
+            ax, ay, az = self.amplitude
+            return (ax * (math.sin(2.1 * s) + 0.5 * math.sin(5.3 * s)) / 1.5,
+                    ay * math.sin(3.7 * s + 1.0),
+                    az * math.sin(1.3 * s + 2.0))
+        axis, rate, _angle = self.setpoint(t)
+        out = [0.0, 0.0, 0.0]
+        if axis >= 0:
+            out[axis] = rate
+        return tuple(out)
+
     def progress(self, t: float) -> float:
         """Fraction done, 0..1 (COMMAND_ACK progress is this times 100)."""
+        if self.repeat:
+            return math.fmod(max(t, 0.0), self.duration) / self.duration
         if t <= 0.0:
             return 0.0
         return min(1.0, t / self.duration)
@@ -74,3 +106,13 @@ TEST_STAND = CalibrationManoeuvre(amplitude=(1.0, 1.0, 1.0), period=(2.0, 2.0, 2
 # In flight: smaller tilts (peak angle A P / pi = 15 deg on roll and pitch), gentler yaw so the
 # rotors keep headroom (yaw authority is km times the thrust difference, sec. 3.2).
 IN_FLIGHT = CalibrationManoeuvre(amplitude=(0.8, 0.8, 0.6), period=(1.0, 1.0, 2.0), cycles=4, gap=1.0, lead=1.0)
+
+
+def manoeuvre(test_stand: bool, axes_mask: int = 7, shape: int = 0, repeat: bool = False) -> CalibrationManoeuvre:
+    """The manoeuvre the parameters select: ARC_CAL_AXES (bit 0 x, 1 y, 2 z), ARC_CAL_SHAPE
+    (0 sine doublets, 1 square pulses, 2 multisine on all axes at once, test stand only),
+    ARC_CAL_LOOP (repeat until stopped)."""
+    base = TEST_STAND if test_stand else IN_FLIGHT
+    axes = tuple(a for a in (0, 1, 2) if int(axes_mask) & (1 << a)) or base.axes
+    shape = {1: "square", 2: "multisine"}.get(int(shape), "sine")
+    return dataclasses.replace(base, axes=axes, shape=shape, repeat=bool(repeat))

@@ -72,6 +72,7 @@ class Telemetry:
         self.rate_t, self.rate_errors, self.rate_rows = [], [], []
         self.mass_t, self.mass = [], []
         self.statustext = []
+        self.monitor_t, self.monitor_flags = [], []
         self.messages = 0
 
     def add(self, msg) -> None:
@@ -89,11 +90,36 @@ class Telemetry:
             self.mass.append((msg.mass, msg.variance, msg.flags))
         elif kind == "STATUSTEXT":
             self.statustext.append(msg.text)
+        elif kind == "ARC_MONITOR":
+            self.monitor_t.append(msg.time_boot_ms * 1e-3)
+            self.monitor_flags.append(msg.flags)
 
 
 def run_scenario(name: str, vehicle: str | None = None, params: dict | None = None, seed: int = 0,
                  duration: float | None = None, wall_timeout: float = 600.0, keep_dir: str | None = None) -> dict:
-    """Run one scenario end to end and return its summary dict (the --json object)."""
+    """Run one scenario end to end and return its summary dict (the --json object).
+
+    ``composite`` is two runs with the same seed (so the same noise and the same inputs), MRAC
+    (ARC_CTRL = 1) and composite adaptation (ARC_CTRL = 2), compared on the tracking error."""
+    if name == "composite" and "ARC_CTRL" not in (params or {}):
+        runs = {}
+        for label, ctrl in (("mrac", 1), ("composite", 2)):
+            runs[label] = run_scenario(name, vehicle, {**(params or {}), "ARC_CTRL": ctrl}, seed, duration,
+                                       wall_timeout, None if keep_dir is None else os.path.join(keep_dir, label))
+        result = dict(runs["composite"])
+        result["tracking_rms_mrac"] = runs["mrac"]["tracking_rms"]
+        result["tracking_rms_composite"] = runs["composite"]["tracking_rms"]
+        result["tracking_rms_ratio"] = max(c / m for c, m in zip(result["tracking_rms_composite"],
+                                                                 result["tracking_rms_mrac"]) if m > 0)
+        result["inertia_error_pct_mrac"] = runs["mrac"]["inertia_error_pct"]
+        result["wall_time_s"] = runs["mrac"]["wall_time_s"] + runs["composite"]["wall_time_s"]
+        result["_telemetry_mrac"] = runs["mrac"]["_telemetry"]
+        result["_telemetry_composite"] = runs["composite"]["_telemetry"]
+        return result
+    return _run_one(name, vehicle, params, seed, duration, wall_timeout, keep_dir)
+
+
+def _run_one(name, vehicle, params, seed, duration, wall_timeout, keep_dir) -> dict:
     from protocol.links import open_link
 
     base = SCENARIOS[name]
@@ -177,6 +203,12 @@ def run_scenario(name: str, vehicle: str | None = None, params: dict | None = No
         summary["max_tilt_deg"] = worst_tilt
         if worst_tilt > 80.0:
             summary["diverged"] = True
+    # the drift/bursting monitor: when it first raised a flag, and the tracking error then
+    caught = next((t for t, f in zip(telemetry.monitor_t, telemetry.monitor_flags) if f & 3), None)
+    summary["monitor_flagged_at_s"] = caught
+    if caught is not None:
+        before = [max(abs(x) for x in e) for t, e in zip(telemetry.rate_t, telemetry.rate_errors) if t <= caught]
+        summary["tracking_error_at_flag"] = max(before, default=None)
     summary["telemetry_messages"] = telemetry.messages
     summary["statustext"] = telemetry.statustext[-20:]
     summary["workdir"] = workdir

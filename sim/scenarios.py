@@ -62,6 +62,23 @@ SCENARIOS = {
         duration=60.0, gyro_noise=0.005, accel_noise=0.03,
         payload=({"time": 20.0, "action": "pickup"}, {"time": 40.0, "action": "drop"}), payload_fraction=0.5,
         thesis="sec. 7.2.2 / fig. 7.3 (Mellinger et al.): RLS with a forgetting factor follows payload changes"),
+    "bursting": Scenario(
+        "bursting", "thesis sec. 5.3.4: gyro quantisation, only yaw excited (square pulses), K = 0.1, Gamma = 0.1, "
+        "the thesis's law without an actuator model (ARC_MOT_TAU = 0), 600 s",
+        test_stand=True, duration=600.0, gyro_noise=0.005, gyro_quantization=0.01,
+        params={"ARC_K": 0.1, "ARC_GAMMA": 0.1, "ARC_MOT_TAU": 0.0, "ARC_CAL_AXES": 4, "ARC_CAL_SHAPE": 1,
+                "ARC_CAL_LOOP": 1, "ARC_MON": 1},
+        thesis="fig. 5.9: the estimates drift, bursting after about 600 s; fig. 5.10: with the dead-zone Jzz converges"),
+    "composite": Scenario(
+        "composite", "thesis sec. 5.3.5: MRAC and composite adaptation on the same inputs and noise (two runs, same seed)",
+        test_stand=True, duration=19.0, gyro_noise=0.005,
+        params={"ARC_K": 0.1, "ARC_GAMMA": 0.1, "ARC_GAMMA_RLS": 200.0},
+        thesis="fig. 5.12: composite adaptation's tracking error about half of MRAC's"),
+    "products": Scenario(
+        "products", "full inertia tensor: the six-parameter law (eq. 5.3/5.4) on a vehicle with products of inertia",
+        vehicle="hummingbird_products", test_stand=True, duration=60.0, gyro_noise=0.0,
+        params={"ARC_PARAMS": 6, "ARC_K": 1.0, "ARC_GAMMA": 0.2, "ARC_CAL_SHAPE": 2, "ARC_CAL_LOOP": 1},
+        thesis="sec. 5.1, 7.1.1: the law can estimate the off-diagonal elements too (not shown in the thesis)"),
     "hover": Scenario(
         "hover", "take off to 1.5 m, calibrate each axis in turn, hover (whatever vehicle file is given)",
         duration=40.0,
