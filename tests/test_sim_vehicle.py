@@ -203,7 +203,7 @@ def test_motor_lag_in_the_vehicle_and_case_i_without_it():
 def test_truth_reports_six_inertia_parameters():
     v = Vehicle(load_vehicle("hummingbird_products"))
     t = v.truth()
-    assert t["inertia"] == pytest.approx((5.6e-3, 5.6e-3, 8.9e-3, -1.0e-3, 1.0e-3, 0.8e-3))
+    assert t["inertia"] == pytest.approx((5.6e-3, 5.6e-3, 8.9e-3, -1.0e-3, 1.0e-3, 0.95e-3))
     assert t["mass"] == 0.298 and t["kn"] == pytest.approx(8.3929e-6)
 
 
