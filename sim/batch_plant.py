@@ -6,7 +6,8 @@ arithmetic is the scalar code's, operation for operation and in the same order (
 exact PT1 ``n + (K c - n) (-expm1(-dt/T))``, loads from the trapezoid mean of n^2; rigid body:
 RK4 of eq. 3.1-3.3 with the full cross term, stage by stage as ``sim.rigid_body``; gyro: truth +
 bias + noise, then quantisation), except that the four load sums over the rotors are one matrix
-product (an ulp of difference), and every transcendental coefficient is computed with ``math``
+product (an ulp of difference) and, for a batch without products of inertia, the off-diagonal
+terms (exact zeros) are left out of J w and J^-1 u; every transcendental coefficient is computed with ``math``
 as the scalar code does: a noise-free batch of one follows ``Vehicle`` to ~1e-15 (tests: within
 1e-9 over 10 s).  Arrays are laid out (component, vehicle), e.g. the rates are (3, N), rotor
 speeds (R, N), so each line below is one numpy operation on N values.
@@ -101,6 +102,9 @@ class BatchPlant:
         # columns of J and J^-1 as (3, N) arrays (the tensors are symmetric: column c = row c)
         self._jcols = [np.array([j[0], j[1], j[2]]), np.array([j[1], j[3], j[4]]), np.array([j[2], j[4], j[5]])]
         self._icols = [np.array([ji[0], ji[1], ji[2]]), np.array([ji[1], ji[3], ji[4]]), np.array([ji[2], ji[4], ji[5]])]
+        self._diagonal = not (np.any(j[1]) or np.any(j[2]) or np.any(j[4]))
+        self._jdiag = np.array([j[0], j[3], j[5]])
+        self._idiag = np.array([ji[0], ji[3], ji[5]])
 
         # Rotors (sim.motors.Motors): gain, exact-PT1 coefficient, load coefficients about the CoM.
         self.motor_gain = _per_vehicle(motor_gain, n, config.motors.gain, "motor_gain")
@@ -187,9 +191,16 @@ class BatchPlant:
         np.multiply(0.5, qw * wx + qy * wz - qz * wy, out=k[1])
         np.multiply(0.5, qw * wy - qx * wz + qz * wx, out=k[2])
         np.multiply(0.5, qw * wz + qx * wy - qy * wx, out=k[3])
+        w = y[4:]
+        if self._diagonal:
+            # no products of inertia in the batch: the off-diagonal terms of J w and J^-1 u are
+            # exact zeros (x + 0.0 = x), so they are left out
+            h = self._jdiag * w
+            u = tau - (w[_YZX] * h[_ZXY] - w[_ZXY] * h[_YZX])
+            np.multiply(self._idiag, u, out=k[4:])
+            return
         j0, j1, j2 = self._jcols
         h = j0 * wx + j1 * wy + j2 * wz                      # (hx, hy, hz)
-        w = y[4:]
         u = tau - (w[_YZX] * h[_ZXY] - w[_ZXY] * h[_YZX])    # tau - w x h
         i0, i1, i2 = self._icols
         np.add(i0 * u[0] + i1 * u[1], i2 * u[2], out=k[4:])

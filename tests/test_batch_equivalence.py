@@ -41,7 +41,7 @@ class Scalar:
         self.vehicle = Vehicle(PATH, seed=0, rotational_only=True, gyro_noise=0.0, motor_dynamics=motor_dynamics, **kw)
         if inertia is not None:
             from sim.rigid_body import inertia_tensor
-            self.vehicle.body.set_mass_properties(self.vehicle.body.mass, inertia_tensor(inertia))
+            self.vehicle.body.set_mass_properties(self.vehicle.body.mass, inertia_tensor(inertia[:3], inertia[3:] or (0.0, 0.0, 0.0)))
         self.core = OnboardCore(load_airframe(PATH), dict(p), None, test_stand=True, auto=True)
         if modification is not None:
             self.core.mrac.modification = modification
@@ -142,3 +142,12 @@ def test_noisy_batches_are_deterministic_for_a_seed_and_differ_across_seeds():
     a, b, c = run(1), run(1), run(2)
     assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
     assert not np.array_equal(a[0], c[0])
+
+
+def test_products_of_inertia_take_the_full_tensor_path():
+    # GIVEN vehicles whose tensors have products of inertia (the plant's general J w, J^-1 u path)
+    inertias = [(5.6e-3, 5.6e-3, 8.9e-3, 2e-4, -1e-4, 3e-4), (6.0e-3, 5.0e-3, 9.0e-3, 0.0, 0.0, -2e-4)]
+    scalars = [Scalar(params(), inertia=j) for j in inertias]
+    batch = Batch(params(), 2, inertia=np.array(inertias))
+    assert not batch.plant._diagonal
+    compare(scalars, batch, 3000)
