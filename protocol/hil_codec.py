@@ -32,8 +32,10 @@ __all__ = [
     "HIL_SENSOR_ID",
     "Frame",
     "FrameReader",
+    "decode_esc_status",
     "decode_hil_actuator_controls",
     "decode_hil_sensor",
+    "decode_hil_state_quaternion",
     "encode_battery_status",
     "encode_esc_status",
     "encode_hil_actuator_controls",
@@ -247,6 +249,53 @@ def encode_battery_status(
         battery_remaining, time_remaining, charge_state, *voltages_ext, mode, fault_bitmask,
     )
     return pack_frame(BATTERY_STATUS_ID, BATTERY_STATUS_CRC_EXTRA, payload, seq, sysid, compid)
+
+
+class HilStateQuaternion(NamedTuple):
+    """HIL_STATE_QUATERNION's fields by their MAVLink names (what ``parse_slow`` gives, as a tuple)."""
+
+    time_usec: int
+    attitude_quaternion: list
+    rollspeed: float
+    pitchspeed: float
+    yawspeed: float
+    lat: int
+    lon: int
+    alt: int
+    vx: int
+    vy: int
+    vz: int
+    ind_airspeed: int
+    true_airspeed: int
+    xacc: int
+    yacc: int
+    zacc: int
+
+
+class EscStatus(NamedTuple):
+    """ESC_STATUS's fields by their MAVLink names (what ``parse_slow`` gives, as a tuple)."""
+
+    index: int
+    time_usec: int
+    rpm: list
+    voltage: list
+    current: list
+
+
+def decode_hil_state_quaternion(payload: bytes) -> HilStateQuaternion:
+    """HIL_STATE_QUATERNION from a (zero-padded) payload: the fields pymavlink reads, 5x cheaper."""
+    if len(payload) < _HIL_STATE_QUATERNION.size:
+        payload = bytes(payload) + bytes(_HIL_STATE_QUATERNION.size - len(payload))
+    v = _HIL_STATE_QUATERNION.unpack_from(payload)
+    return HilStateQuaternion(v[0], list(v[1:5]), *v[5:])
+
+
+def decode_esc_status(payload: bytes) -> EscStatus:
+    """ESC_STATUS from a (zero-padded) payload: the fields pymavlink reads, 5x cheaper."""
+    if len(payload) < _ESC_STATUS.size:
+        payload = bytes(payload) + bytes(_ESC_STATUS.size - len(payload))
+    v = _ESC_STATUS.unpack_from(payload)
+    return EscStatus(v[13], v[0], list(v[1:5]), list(v[5:9]), list(v[9:13]))
 
 
 class Frame(NamedTuple):

@@ -128,3 +128,25 @@ def test_parse_slow_unknown_id_is_a_key_error():
     except KeyError:
         return
     raise AssertionError("an unknown id was decoded")
+
+
+@SETTINGS
+@given(u64, st.lists(f32, min_size=4, max_size=4), st.lists(f32, min_size=3, max_size=3),
+       st.lists(i32, min_size=3, max_size=3), st.lists(i16, min_size=3, max_size=3), st.lists(u16, min_size=2, max_size=2),
+       st.lists(i16, min_size=3, max_size=3))
+def test_lean_hil_state_quaternion_decoder_reads_what_pymavlink_reads(t, q, rates, lla, vel, airspeed, acc):
+    frame = codec.encode_hil_state_quaternion(5, 1, 51, t, q, *rates, *lla, *vel, *airspeed, *acc)
+    msg = codec.parse_slow(codec.HIL_STATE_QUATERNION_ID, frame[10:-2])
+    lean = codec.decode_hil_state_quaternion(frame[10:-2])
+    assert all(same(getattr(lean, name), getattr(msg, name)) for name in msg.fieldnames)
+    assert lean._fields == tuple(msg.fieldnames)
+
+
+@SETTINGS
+@given(u8, u64, st.lists(i32, min_size=4, max_size=4), st.lists(f32, min_size=4, max_size=4), st.lists(f32, min_size=4, max_size=4))
+def test_lean_esc_status_decoder_reads_what_pymavlink_reads(index, t, rpm, voltage, current):
+    frame = codec.encode_esc_status(5, 1, 51, index, t, rpm, voltage, current)
+    msg = codec.parse_slow(codec.ESC_STATUS_ID, frame[10:-2])
+    lean = codec.decode_esc_status(frame[10:-2])
+    assert all(same(getattr(lean, name), getattr(msg, name)) for name in msg.fieldnames)
+    assert lean._fields == tuple(msg.fieldnames)
