@@ -82,6 +82,17 @@ class MotorGainEstimator:
         self._tc = -1.0
         self._a = 0.0
 
+    def restore(self, gains: Sequence[float]) -> None:
+        """Start from saved gains (clamped), weighted like the prior: new measurements soon dominate."""
+        w = self.prior_weight
+        for i, g in enumerate(list(gains)[: self.n_motors]):
+            if not math.isfinite(g):
+                continue
+            g = self.gain_min if g < self.gain_min else (self.gain_max if g > self.gain_max else float(g))
+            self.gains[i] = g
+            self._s_mm[i] = w
+            self._s_nm[i] = w * g
+
     def predict(self, n_cmd: Sequence[float], dt: float, time_constant: float) -> list[float]:
         """Advance the unit-gain PT1 model by ``dt`` [s] under commands ``n_cmd`` [rad/s]; returns m."""
         if dt != self._dt or time_constant != self._tc:

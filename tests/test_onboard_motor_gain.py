@@ -126,3 +126,11 @@ def test_old_data_is_forgotten():
     motors.gains[0] = 0.8
     fly(est, motors, 10.0, seed=5, noise=0.0)
     assert est.gains[0] == pytest.approx(0.8, rel=0.01)
+
+
+def test_restored_gains_are_used_at_once_and_clamped():
+    from onboard.motor_gain import MotorGainEstimator
+    est = MotorGainEstimator(4, 1000.0)
+    est.restore([0.9, 0.91, 3.0, float("nan")])
+    assert est.gains == [0.9, 0.91, 1.5, 1.0]
+    assert est.compensate([450.0] * 4)[0] == 500.0
