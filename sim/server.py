@@ -174,6 +174,8 @@ class SimServer:
         self._every_state, self._every_esc, self._every_battery = (
             self._every["state"], self._every["esc"], self._every["battery"])
         self.truth_log_path = truth_log
+        self._truth_key = None
+        self._truth_tail = ""
         self._truth_file = None
         self.log = log or (lambda text: print(text, file=sys.stderr, flush=True))
         self.transport = None
@@ -286,10 +288,20 @@ class SimServer:
         if self._truth_file is None:
             return
         v = self.vehicle
-        row = {"t": v.time_us * 1e-6, "pos": list(v.position), "vel": list(v.velocity),
-               "q": list(v.quaternion), "rates": list(v.rates), "on_ground": v.on_ground}
-        row.update(v.truth())
-        self._truth_file.write(json.dumps(row) + "\n")
+        b = v.body
+        row = {"t": v.time_us * 1e-6, "pos": [b.px, b.py, b.pz], "vel": [b.vx, b.vy, b.vz],
+               "q": [b.qw, b.qx, b.qy, b.qz], "rates": [b.wx, b.wy, b.wz], "on_ground": b.on_ground,
+               "time_us": v.time_us}
+        # The true parameters (mass, inertia, rotor constants) change only at payload events: their
+        # JSON is made once per change and spliced in; the line is json.dumps of the whole row, as
+        # before (same keys, same order, same text: tests compare).
+        key = (b.mass, b.inertia, v.com)
+        if key != self._truth_key:
+            truth = v.truth()
+            del truth["time_us"]
+            self._truth_key = key
+            self._truth_tail = json.dumps(truth)[1:]
+        self._truth_file.write(json.dumps(row)[:-1] + ", " + self._truth_tail + "\n")
 
     # --------------------------------------------------------------- main loop
     def run(self) -> dict:

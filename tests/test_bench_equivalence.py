@@ -388,3 +388,33 @@ def test_allocation_speeds_are_the_thrusts_through_sqrt_exactly():
             thrusts = alloc.allocate_thrusts(*torque, thrust)
             assert speeds == [math.sqrt(f / alloc.kn) if f > 0.0 else 0.0 for f in thrusts], k
             assert state == (alloc.alpha, alloc.saturated, alloc.thrust, alloc.invalid_input), k
+
+
+def test_truth_log_lines_are_json_dumps_of_the_whole_row_across_payload_events(tmp_path):
+    import io
+    import json
+
+    from sim.vehicle_file import load_vehicle, vehicle_from_dict  # noqa: F401
+    from sim.cli import resolve_vehicle
+
+    text = resolve_vehicle("hummingbird").read_text() + (
+        '\n[[payload]]\ntime = 0.05\naction = "pickup"\nmass = 0.1\noffset = [0.02, 0.0, 0.01]\n'
+        '\n[[payload]]\ntime = 0.12\naction = "drop"\nmass = 0.1\noffset = [0.02, 0.0, 0.01]\n')
+    path = tmp_path / "payload.toml"
+    path.write_text(text)
+    v = Vehicle(str(path), hovering=True, position=(0.0, 0.0, -1.0))
+    server = SimServer(v, "tcpin:127.0.0.1:0", rate_hz=1000.0, truth_hz=1000.0)
+    server._truth_file = io.StringIO()
+    expected = []
+    controls = v.hover_controls()
+    for _ in range(200):
+        row = {"t": v.time_us * 1e-6, "pos": list(v.position), "vel": list(v.velocity),
+               "q": list(v.quaternion), "rates": list(v.rates), "on_ground": v.on_ground}
+        row.update(v.truth())
+        expected.append(json.dumps(row))
+        server.controls = controls
+        server._step()
+    lines = server._truth_file.getvalue().splitlines()
+    assert lines == expected
+    masses = {json.loads(line)["mass"] for line in lines}
+    assert max(masses) > 0.39 and min(masses) < 0.3  # the pick-up and the drop changed the spliced part
