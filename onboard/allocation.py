@@ -169,7 +169,42 @@ class Allocator:
     def allocate(self, L: float, M: float, N: float, T: float) -> list[float]:
         """Rotor speeds n_i [rad/s] for torque (L, M, N) [N m] and collective thrust T [N]."""
         kn = self.kn
-        return [math.sqrt(f / kn) if f > 0.0 else 0.0 for f in self.allocate_thrusts(L, M, N, T)]
+        if not (self._t_lo <= T <= self._t_hi and _isfinite(L) and _isfinite(M) and _isfinite(N)):
+            return [math.sqrt(f / kn) if f > 0.0 else 0.0 for f in self.allocate_thrusts(L, M, N, T)]
+        # The common case (finite input, feasible collective) in two passes instead of four, with
+        # the same operations in the same order as allocate_thrusts (tests compare the two).
+        rows = self._rows
+        f_min = self.f_min
+        f_max = self.f_max
+        alpha = 1.0
+        delta = []
+        for dl, dm, dn, c in rows:
+            d = dl * L + dm * M + dn * N
+            delta.append(d)
+            if d > 0.0:
+                room = f_max - c * T
+                if room < alpha * d:
+                    alpha = room / d
+            elif d < 0.0:
+                room = c * T - f_min
+                if room < -alpha * d:
+                    alpha = room / -d
+        if alpha < 0.0:  # rounding at the boundary
+            alpha = 0.0
+        sqrt = math.sqrt
+        out = []
+        for (_dl, _dm, _dn, c), d in zip(rows, delta):
+            f = c * T + alpha * d
+            if f < f_min:
+                f = f_min
+            elif f > f_max:
+                f = f_max
+            out.append(sqrt(f / kn) if f > 0.0 else 0.0)
+        self.invalid_input = False
+        self.alpha = alpha
+        self.saturated = alpha < 1.0
+        self.thrust = T
+        return out
 
     def wrench_from_thrusts(self, thrusts: Sequence[float]) -> tuple[float, float, float, float]:
         """(L, M, N, T) = B F for rotor thrusts F_i [N]."""

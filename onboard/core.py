@@ -135,6 +135,8 @@ class OnboardCore:
         self.saturated = False
         self.spool = 0.0
         self.thrust_applied = 0.0
+        self._q_sp_key = None        # (roll, pitch, yaw) of the cached attitude setpoint
+        self._q_sp = (1.0, 0.0, 0.0, 0.0)
 
     # ================================================================= parameters
     def _set_kn(self, kn_override: float) -> None:
@@ -376,7 +378,11 @@ class OnboardCore:
                 elif axis == 2:
                     ff[2] = rate
                     self.yaw_sp += rate * dt
-            q_sp = quaternion_from_euler(roll_off, pitch_off, self.yaw_sp)
+            key = (roll_off, pitch_off, self.yaw_sp)
+            if key != self._q_sp_key:  # a hover holds one setpoint: the trigonometry once, not per sample
+                self._q_sp_key = key
+                self._q_sp = quaternion_from_euler(roll_off, pitch_off, self.yaw_sp)
+            q_sp = self._q_sp
             rate_des = self.attitude_hold.update(self.quat, q_sp, ff)
             on_ground = not self.airborne
             thrust = self.altitude_hold.update(-sup.altitude_sp, -self.altitude, -self.climb_rate,
@@ -434,9 +440,7 @@ class OnboardCore:
         self.rotor_cmd = cmd
         self.motor_gain.predict(cmd, dt, self.params["ARC_MOT_TAU"])
         inv_max = 1.0 / hi
-        controls = self.controls
-        for i in range(self.n_rotors):
-            controls[i] = cmd[i] * inv_max
+        self.controls[:self.n_rotors] = [c * inv_max for c in cmd]
 
         # ---- estimators fed by what the motors really do
         if speeds_meas is None:  # no ESC telemetry: the commanded speeds through the motor model (7.2.1)

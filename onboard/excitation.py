@@ -42,13 +42,20 @@ class CalibrationManoeuvre:
 
     def windows(self):
         """(axis, start, end) of each excitation window, in manoeuvre time."""
-        t = self.lead
-        out = []
-        for a in self.axes:
-            length = self.cycles * self.period[a]
-            out.append((a, t, t + length))
-            t += length + self.gap
-        return out
+        return list(self._windows())
+
+    def _windows(self) -> tuple:
+        cached = self.__dict__.get("_window_cache")
+        if cached is None:
+            t = self.lead
+            out = []
+            for a in self.axes:
+                length = self.cycles * self.period[a]
+                out.append((a, t, t + length))
+                t += length + self.gap
+            cached = tuple(out)
+            object.__setattr__(self, "_window_cache", cached)  # frozen dataclass: computed once, not per sample
+        return cached
 
     def setpoint(self, t: float):
         """(axis, rate, angle) at manoeuvre time t: the excited axis (-1 at rest), its rate (rad/s)
@@ -57,7 +64,7 @@ class CalibrationManoeuvre:
             t = math.fmod(t, self.duration)
         if self.shape == "multisine":
             raise ValueError("a multisine excites every axis at once: use rates()")
-        for axis, start, end in self.windows():
+        for axis, start, end in self._windows():
             if start <= t < end:
                 period = self.period[axis]
                 amp = self.amplitude[axis]

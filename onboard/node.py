@@ -656,17 +656,16 @@ class OnboardNode:
                             self._send_vehicle_heartbeat()
                         if self.cycles % GCS_SERVICE_EVERY == 0:
                             self.service_gcs(max_messages=1)
-                    elif msgid in (MSG_HIL_STATE_QUATERNION, MSG_ESC_STATUS, MSG_BATTERY_STATUS):
+                    elif msgid == MSG_HIL_STATE_QUATERNION:  # 250 Hz: the lean decoders, not pymavlink's
+                        core.on_state(hil_codec.decode_hil_state_quaternion(payload))
+                    elif msgid == MSG_ESC_STATUS:
+                        core.on_esc(hil_codec.decode_esc_status(payload))
+                    elif msgid == MSG_BATTERY_STATUS:
                         try:
                             msg = hil_codec.parse_slow(msgid, payload)
                         except Exception:  # a frame with a valid CRC but undecodable content
                             continue
-                        if msgid == MSG_HIL_STATE_QUATERNION:
-                            core.on_state(msg)
-                        elif msgid == MSG_ESC_STATUS:
-                            core.on_esc(msg)
-                        else:
-                            core.on_battery(msg)
+                        core.on_battery(msg)
         finally:
             self.close()
 

@@ -96,7 +96,8 @@ class Telemetry:
 
 
 def run_scenario(name: str, vehicle: str | None = None, params: dict | None = None, seed: int = 0,
-                 duration: float | None = None, wall_timeout: float = 600.0, keep_dir: str | None = None) -> dict:
+                 duration: float | None = None, wall_timeout: float = 600.0, keep_dir: str | None = None,
+                 same_core: bool = True) -> dict:
     """Run one scenario end to end and return its summary dict (the --json object).
 
     ``composite`` is two runs with the same seed (so the same noise and the same inputs), MRAC
@@ -105,7 +106,8 @@ def run_scenario(name: str, vehicle: str | None = None, params: dict | None = No
         runs = {}
         for label, ctrl in (("mrac", 1), ("composite", 2)):
             runs[label] = run_scenario(name, vehicle, {**(params or {}), "ARC_CTRL": ctrl}, seed, duration,
-                                       wall_timeout, None if keep_dir is None else os.path.join(keep_dir, label))
+                                       wall_timeout, None if keep_dir is None else os.path.join(keep_dir, label),
+                                       same_core)
         result = dict(runs["composite"])
         result["tracking_rms_mrac"] = runs["mrac"]["tracking_rms"]
         result["tracking_rms_composite"] = runs["composite"]["tracking_rms"]
@@ -116,10 +118,10 @@ def run_scenario(name: str, vehicle: str | None = None, params: dict | None = No
         result["_telemetry_mrac"] = runs["mrac"]["_telemetry"]
         result["_telemetry_composite"] = runs["composite"]["_telemetry"]
         return result
-    return _run_one(name, vehicle, params, seed, duration, wall_timeout, keep_dir)
+    return _run_one(name, vehicle, params, seed, duration, wall_timeout, keep_dir, same_core)
 
 
-def _run_one(name, vehicle, params, seed, duration, wall_timeout, keep_dir) -> dict:
+def _run_one(name, vehicle, params, seed, duration, wall_timeout, keep_dir, same_core=True) -> dict:
     from protocol.links import open_link
 
     base = SCENARIOS[name]
@@ -146,6 +148,11 @@ def _run_one(name, vehicle, params, seed, duration, wall_timeout, keep_dir) -> d
                            stderr=subprocess.STDOUT, env=env)
     onboard = subprocess.Popen(onboard_command(scenario, vehicle_path, port, gcs_port, state_dir, all_params),
                                stdout=logs["onboard"], stderr=subprocess.STDOUT, env=env)
+    if same_core:
+        # In lockstep the two processes never run at once: on one core they hand over without a
+        # cross-CPU wake-up (~40 us per step on a 2-core KVM machine, see sim.affinity).
+        from sim.affinity import least_busy_cpu, pin_processes
+        pin_processes((sim.pid, onboard.pid), least_busy_cpu())
     telemetry = Telemetry()
     try:
         while sim.poll() is None:

@@ -12,6 +12,27 @@ import sys
 
 from protocol import arc_mavlink as mavlink
 
+
+def _release_compile_memory() -> None:
+    """Give back what compiling the 25,000-line generated module took.
+
+    Without a bytecode cache (PYTHONDONTWRITEBYTECODE, a read-only install) every process compiles
+    arc_mavlink.py at import: ~75 MB of AST and compiler arenas that are freed but that glibc keeps
+    mapped, so each of the three processes sits at ~105 MB instead of ~50 MB (issue 7 budget: the
+    onboard at most 80 MB).  malloc_trim returns the free heap to the system; a no-op elsewhere.
+    """
+    import ctypes
+    import gc
+
+    gc.collect()
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
+
+
+_release_compile_memory()
+
 __all__ = ["DIALECT_NAME", "mavlink", "new_mav", "use_in_mavutil"]
 
 DIALECT_NAME = "arc_mavlink"
