@@ -133,7 +133,9 @@ def test_tui_shows_converged_estimates_and_edits_reach_the_onboard(lockstep):
             assert await until(pilot, lambda: v.params.fetch_status == "complete", 30)
             await pilot.press("slash", *"GAMMA", "enter")
             await pilot.pause(0.3)
-            assert app.query_one("#param-table", DataTable).row_count == 1
+            table = app.query_one("#param-table", DataTable)
+            shown = [str(table.get_row_at(i)[0]) for i in range(table.row_count)]
+            assert shown == ["ARC_GAMMA", "ARC_GAMMA_RLS"]   # the filter; Enter edits the first
             await pilot.press("enter")
             await pilot.pause(0.2)
             assert isinstance(app.screen, ParamEditScreen)
