@@ -3,6 +3,7 @@ onboard process, and pymavlink's mavlogdump reads the onboard's tlogs with our d
 
 MAVProxy is driven through its stdin (one command a line, as a user types them) and read from its
 stdout by a thread; every wait is bounded, and the process is killed if it does not exit."""
+import importlib
 import json
 import os
 import queue
@@ -20,7 +21,7 @@ from onboard.persistence import STATE_FILE
 from protocol.dialect.install import install, installed
 from protocol.dialect.regenerate import COMMITTED
 
-pytest.importorskip("MAVProxy")
+importlib.import_module("MAVProxy")  # a dependency of the test extra: fail, never skip
 MAVPROXY = Path(sys.executable).parent / "mavproxy.py"
 
 

@@ -1,5 +1,6 @@
 """Airframe loading: only the [airframe] table is read, and it is validated."""
 
+import importlib
 import math
 from pathlib import Path
 
@@ -195,7 +196,7 @@ SIM_VEHICLES = sorted((Path(__file__).parent.parent / "sim" / "vehicles").glob("
 
 @pytest.mark.parametrize("geometry", ["quad_plus", "quad_x", "hexa_x"])
 def test_shorthand_geometries_match_the_sims(geometry):
-    sim_airframe = pytest.importorskip("sim.airframe")
+    sim_airframe = importlib.import_module("sim.airframe")  # a dependency of the test extra: fail, never skip
     ours = geometry_rotors(geometry, 0.23)
     theirs = sim_airframe.build_geometry(geometry, 0.23)
     assert len(ours) == len(theirs)

@@ -1,5 +1,6 @@
 """Control allocation (thesis eq. 3.13, 3.17-3.22): pseudo-inverse, round trips, saturation."""
 
+import importlib
 import math
 
 import numpy as np
@@ -179,7 +180,7 @@ def test_layout_without_independent_axes_is_refused():
 
 @pytest.mark.parametrize("name", sorted(GEOMETRIES))
 def test_wrench_equals_the_sims_allocation_matrix(name):
-    sim_airframe = pytest.importorskip("sim.airframe")
+    sim_airframe = importlib.import_module("sim.airframe")  # a dependency of the test extra: fail, never skip
     af = make_airframe(GEOMETRIES[name])
     alloc = Allocator(af)
     rotors = [sim_airframe.Rotor((x, y, z), "ccw" if s > 0 else "cw") for x, y, z, s in af.rotors]

@@ -1,4 +1,5 @@
 """MAVLink 2 signing: keys as MAVProxy makes them, the accept policy, replay and forgery, over real UDP."""
+import importlib
 import hashlib
 import os
 import stat
@@ -28,7 +29,7 @@ KEY = key_from_passphrase("arc test passphrase")
 
 
 def test_passphrase_key_is_mavproxys():
-    mp_signing = pytest.importorskip("MAVProxy.modules.mavproxy_signing")
+    mp_signing = importlib.import_module("MAVProxy.modules.mavproxy_signing")  # a dependency of the test extra: fail, never skip
     # MAVProxy's own derivation (it does not use its instance)
     assert key_from_passphrase("hello world") == mp_signing.SigningModule.passphrase_to_key(None, "hello world")
     assert key_from_passphrase("hello world") == hashlib.sha256(b"hello world").digest()

@@ -7,6 +7,7 @@ tabulated; the slow ones run real scenarios and a real recorded flight.
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
 import os
@@ -18,7 +19,7 @@ import tempfile
 
 import pytest
 
-matplotlib = pytest.importorskip("matplotlib")
+matplotlib = importlib.import_module("matplotlib")  # a dependency of the test extra: fail, never skip
 import matplotlib.image as mpimg  # noqa: E402
 
 from sim.report import catalogue as C  # noqa: E402

@@ -1,4 +1,5 @@
 """arc-sweep: configs, the order of runs, outputs, divergence, and the same results wherever the chunks ran."""
+import importlib
 import csv
 import json
 import subprocess
@@ -85,7 +86,7 @@ def test_cli_writes_csv_summary_and_maps(tmp_path):
     assert len(rows) == 8 and {"run", "ARC_GAMMA", "Jxx_est", "t5_max", "diverged"} <= set(rows[0])
     summary = json.loads((out / "summary.json").read_text())
     assert summary["runs"] == 8 and summary["map"]["xs"] == [1.0, 64.0]
-    pytest.importorskip("matplotlib")
+    importlib.import_module("matplotlib")  # a dependency of the test extra: fail, never skip
     for name in ("map_diverged.png", "map_time_to_5pct.png"):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
@@ -106,6 +107,6 @@ def test_processes_and_dask_give_the_same_results_as_one_process(tmp_path):
     jobs = sweep(cfg, tmp_path / "jobs", jobs=2)
     assert (tmp_path / "local" / "runs.csv").read_bytes() == (tmp_path / "jobs" / "runs.csv").read_bytes()
     assert local["runs"] == jobs["runs"] == 8
-    pytest.importorskip("dask.distributed")
+    importlib.import_module("dask.distributed")  # a dependency of the test extra: fail, never skip
     sweep(cfg, tmp_path / "dask", jobs=2, dask="local")
     assert (tmp_path / "local" / "runs.csv").read_bytes() == (tmp_path / "dask" / "runs.csv").read_bytes()
