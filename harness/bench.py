@@ -140,10 +140,13 @@ def measure_lockstep(quick: bool, repeat: int, progress: bool) -> dict:
         }
         if rate == 1000.0:
             every = runs + free
-            out["onboard_rss_mb"] = max(r["onboard_rss_mb"] for r in every if r["onboard_rss_mb"] is not None)
-            out["sim_rss_mb"] = max(r["sim_rss_mb"] for r in every if r["sim_rss_mb"] is not None)
-            out["rss_detail"] = {"onboard_peak_mb": max(r["onboard_rss_peak_mb"] for r in every),
-                                 "sim_peak_mb": max(r["sim_rss_peak_mb"] for r in every),
+            out["onboard_rss_mb"] = max((r["onboard_rss_mb"] for r in every if r["onboard_rss_mb"] is not None),
+                                        default=None)
+            out["sim_rss_mb"] = max((r["sim_rss_mb"] for r in every if r["sim_rss_mb"] is not None), default=None)
+            out["rss_detail"] = {"onboard_peak_mb": max((r["onboard_rss_peak_mb"] for r in every
+                                                          if r["onboard_rss_peak_mb"] is not None), default=None),
+                                 "sim_peak_mb": max((r["sim_rss_peak_mb"] for r in every
+                                                     if r["sim_rss_peak_mb"] is not None), default=None),
                                  "note": "onboard_rss_mb/sim_rss_mb: steady state (median after the first 20 % of "
                                          "the run, largest over the runs); peak: start-up included"}
     return out

@@ -31,7 +31,7 @@ import time
 from protocol import hil_codec
 from sim.affinity import least_busy_cpu, pin_processes
 from sim.cli import resolve_vehicle
-from sim.scenario_run import free_port, onboard_command, sim_command
+from sim.scenario_run import free_port, onboard_command, sim_command, stop_processes
 from sim.scenarios import SCENARIOS
 
 MSG_ATTITUDE = 30
@@ -144,15 +144,9 @@ def run_lockstep(scenario: str = "case3", *, rate_hz: float | None = None, durat
                             progress(last_t, sc.duration)
     finally:
         wall = time.monotonic() - started
-        for proc in (onboard, sim):
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGTERM)
-        for proc in (onboard, sim):
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        if sim.poll() is None and onboard.poll() is None:
+            rss.append((last_t, _rss_mb(sim), _rss_mb(onboard)))  # at least one sample, however short the run
+        stop_processes((onboard, sim))
         for handle in logs.values():
             handle.close()
         gcs.close()
@@ -172,7 +166,7 @@ def run_lockstep(scenario: str = "case3", *, rate_hz: float | None = None, durat
         cpu_us = {"sim": (window[-1][2] - window[0][2]) / steps * 1e6,
                   "onboard": (window[-1][3] - window[0][3]) / steps * 1e6,
                   "wall": wall_span / steps * 1e6}
-    late = [r for r in rss if r[0] >= 0.2 * sc.duration]
+    late = [r for r in rss if r[0] >= 0.2 * sc.duration] or rss  # a short run may have no late sample
     result = {
         "scenario": scenario,
         "rate_hz": sc.rate_hz,

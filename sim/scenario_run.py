@@ -22,6 +22,20 @@ from sim.scenarios import SCENARIOS, Scenario, inertia_summary, mass_summary
 from sim.vehicle_file import load_vehicle
 
 
+def stop_processes(procs, timeout: float = 10.0) -> None:
+    """SIGTERM each process still running (the onboard saves its state on it), then wait; kill what
+    does not stop within ``timeout`` s."""
+    for proc in procs:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+    for proc in procs:
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
 def free_port(kind=socket.SOCK_STREAM) -> int:
     with socket.socket(socket.AF_INET, kind) as s:
         s.bind(("127.0.0.1", 0))
@@ -174,15 +188,7 @@ def _run_one(name, vehicle, params, seed, duration, wall_timeout, keep_dir, same
             telemetry.add(msg)
     finally:
         wall = time.monotonic() - started
-        for proc in (onboard, sim):
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGTERM)
-        for proc in (onboard, sim):
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        stop_processes((onboard, sim))
         for handle in logs.values():
             handle.close()
         gcs.close()
@@ -285,15 +291,7 @@ class LiveRun:
         return None
 
     def stop(self) -> None:
-        for proc in (self.onboard, self.sim):
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGTERM)
-        for proc in (self.onboard, self.sim):
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        stop_processes((self.onboard, self.sim))
         for handle in self._logs:
             handle.close()
         self.gcs.close()

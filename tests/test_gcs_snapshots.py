@@ -27,6 +27,8 @@ def keys(*pressed):
         for key in pressed:
             await pilot.press(key)
             await settle(pilot)
+        await pilot.wait_for_scheduled_animations()
+        await pilot.pause(0.3)  # a dialog opened by the last key stops the redraw ticks: let it render
     return run_before
 
 
