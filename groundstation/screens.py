@@ -39,6 +39,13 @@ class ArcModal(ModalScreen):
     def action_cancel(self) -> None:
         self.dismiss(None)
 
+    def on_mount(self) -> None:
+        # An app started with blink=False (snapshot tests) freezes the cursor of the dialogs too:
+        # a blinking cursor made the dialog snapshots depend on the moment they were taken.
+        if not getattr(self.app, "blink", True):
+            for widget in self.query(Input):
+                widget.cursor_blink = False
+
 
 class ConfirmScreen(ArcModal):
     """Ask yes/no; dismisses True or None."""
