@@ -8,7 +8,7 @@ Without Textual (usable from scripts and tests):
 - ``groundstation.session``: ``GroundStation`` (one link, its reader thread, tlog, actions)
 - ``groundstation.views``: what the screens and ``arc-gcs watch`` show
 - ``groundstation.replay``: synthetic and recorded telemetry, ``ReplayConnection``, ``FakeVehicle``
-- ``groundstation.cli`` (``arc-gcs``), ``groundstation.demo`` (``arc-demo``), ``groundstation.bench``
+- ``groundstation.cli`` (``arc-gcs``), ``groundstation.demo`` (``arc-demo``), ``harness.bench.gcs``
 
 With Textual: ``groundstation.app`` (``ArcGcsApp``) and ``groundstation.screens`` (its dialogs).
 """

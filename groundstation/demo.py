@@ -4,7 +4,7 @@
     arc-demo --no-tui [--gcs-port 14550]     sim and onboard only, GCS link udpout:127.0.0.1:14550
 
 The sim and the onboard process run as child processes (``sys.executable -m sim.cli`` and
-``-m onboard.cli``), each in its own process group and set (on Linux) to receive SIGTERM if
+``-m onboard.node.cli``), each in its own process group and set (on Linux) to receive SIGTERM if
 this process dies. Quitting the TUI, Ctrl-C, SIGTERM or SIGHUP stop them: SIGTERM to each
 group, SIGKILL after a grace period; an atexit hook does the same on any other exit.
 With the TUI the children's output goes to log files in the state directory (printed at exit);
@@ -125,7 +125,7 @@ def start_children(children: Children, args, gcs_port: int, state_dir: Path, *, 
     children.spawn("sim", [py, "-m", "sim.cli", "--realtime", "--vehicle", str(vehicle),
                            "--link", f"tcpin:127.0.0.1:{port}", "--seed", str(args.seed)],
                    state_dir / "sim.log" if log else None)
-    onboard = [py, "-m", "onboard.cli", "--vehicle-link", f"tcp:127.0.0.1:{port}",
+    onboard = [py, "-m", "onboard.node.cli", "--vehicle-link", f"tcp:127.0.0.1:{port}",
                "--gcs", f"udpout:127.0.0.1:{gcs_port}", "--airframe", str(vehicle), "--state-dir", str(state_dir)]
     if args.auto:
         onboard.append("--auto")

@@ -5,8 +5,8 @@ independent of the model the controller holds.  A batch sweep and a whole-system
 both at once, so they live here, one layer above them, like the tests: ``harness`` may import
 ``sim``, ``onboard`` and ``protocol``; nothing imports ``harness``.
 
-* ``harness.bench``  ``arc-bench``: the issue 7 figures (hot paths, lockstep, batch, memory).
+* ``harness.bench.cli``  ``arc-bench``: the issue 7 figures (hot paths, lockstep, batch, memory).
 * ``harness.sweep``  ``arc-sweep``: Monte-Carlo / grid sweeps of many vehicles at once, vectorised
-  over numpy arrays (plant ``sim.batch_plant``, controller ``onboard.batch_controller``), locally,
+  over numpy arrays (plant ``sim.batch_plant``, controller ``onboard.control.batch_controller``), locally,
   over processes, or on a dask.distributed cluster.
 """

@@ -4,7 +4,7 @@
 
 The runs of a sweep are simulated in chunks of up to ``chunk`` vehicles, each chunk one vectorised
 batch: the plant ``sim.batch_plant.BatchPlant`` (the simulator's test-stand dynamics) and the
-controller ``onboard.batch_controller.BatchTestStandController`` (the onboard's MRAC with its
+controller ``onboard.control.batch_controller.BatchTestStandController`` (the onboard's MRAC with its
 actuator-aware reference, modifications, allocation and motor gains) on numpy arrays of shape
 (component, vehicle), coupled as over the vehicle link (ESC_STATUS at 250 Hz in whole RPM, then
 HIL_SENSOR, then the controls for the next step).  Chunks run in this process, in ``--jobs N``
@@ -68,7 +68,7 @@ import numpy as np
 
 PLANT_KEYS = ("inertia_scale", "Jxx", "Jyy", "Jzz", "motor_gain", "motor_tau", "gyro_noise", "gyro_quantization")
 BATCH_UNIFORM = ("ARC_MOD", "ARC_PARAMS", "ARC_CTRL", "ARC_MON")   # must be the same within one batch
-DIVERGE_RATE = 2.0          # rad/s tracking error: as sim.scenarios.inertia_summary
+DIVERGE_RATE = 2.0          # rad/s tracking error: as harness.scenarios.definitions.inertia_summary
 RECORD_PERIOD = 0.1         # s, the estimate history (the onboard's ARC_INERTIA rate)
 TRACK_EVERY = 10            # steps between tracking-error samples
 RATE_HZ = 1000.0
@@ -171,7 +171,7 @@ def chunk_specs(cfg: SweepConfig, runs: list[dict]) -> list[dict]:
 def _build(spec: dict):
     """(plant, controller, truth inertia (N, 3)) for a chunk spec."""
     from onboard.airframe import load_airframe
-    from onboard.batch_controller import BatchTestStandController
+    from onboard.control.batch_controller import BatchTestStandController
     from protocol.params import PARAMS, coerce
     from sim.batch_plant import BatchPlant
     from sim.cli import resolve_vehicle
@@ -217,7 +217,7 @@ def _build(spec: dict):
 
 def run_chunk(spec: dict) -> list[dict]:
     """Simulate one chunk (a dict from ``chunk_specs``); one result row per run, in the chunk's order."""
-    from sim.scenarios import time_to_within
+    from harness.scenarios.definitions import time_to_within
 
     plant, ctrl, truth = _build(spec)
     n = plant.n

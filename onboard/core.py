@@ -2,7 +2,7 @@
 
 ``OnboardCore`` holds the algorithms (reference model, MRAC or P rate control, allocation, motor
 gains, mass estimation, attitude/altitude hold, the calibration manoeuvre, flight modes) and the
-vehicle state they need.  It does no I/O and reads no clock: the node (``onboard.node``) feeds it
+vehicle state they need.  It does no I/O and reads no clock: the node (``onboard.node.process``) feeds it
 the vehicle link's messages, asks it for HIL_ACTUATOR_CONTROLS and telemetry, and sends what it
 puts in ``outbox`` (STATUSTEXT events).  Time is HIL_SENSOR.time_usec.
 
@@ -18,20 +18,20 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from onboard import flight
-from onboard.allocation import Allocator
-from onboard.attitude_hold import AltitudeHold, AttitudeHold, quaternion_from_euler
-from onboard.angular_accel import AngularAccelerationKF
-from onboard.baseline import ProportionalRateController
-from onboard.composite import CompositeMRAC
-from onboard.drift_monitor import DriftMonitor
-from onboard.excitation_monitor import ExcitationMonitor
-from onboard.modifications import make_modification
-from onboard.torque_bound import TorqueBound, TorqueCapacity
-from onboard.excitation import manoeuvre
-from onboard.mass_estimator import MassEstimator, MassMode, calibrate_kn
-from onboard.motor_gain import MotorGainEstimator
-from onboard.mrac import RateMRAC
+from onboard.modes import flight_modes as flight
+from onboard.control.allocation import Allocator
+from onboard.control.attitude_hold import AltitudeHold, AttitudeHold, quaternion_from_euler
+from onboard.estimation.angular_accel import AngularAccelerationKF
+from onboard.control.baseline import ProportionalRateController
+from onboard.control.composite import CompositeMRAC
+from onboard.estimation.drift_monitor import DriftMonitor
+from onboard.estimation.excitation_monitor import ExcitationMonitor
+from onboard.control.modifications import make_modification
+from onboard.estimation.torque_bound import TorqueBound, TorqueCapacity
+from onboard.modes.calibration_manoeuvre import manoeuvre
+from onboard.estimation.mass_estimator import MassEstimator, MassMode, calibrate_kn
+from onboard.control.motor_gain import MotorGainEstimator
+from onboard.control.mrac import RateMRAC
 from protocol.dialect import mavlink
 
 G = 9.80665
@@ -713,7 +713,7 @@ class OnboardCore:
         }
 
     def telemetry_messages(self, name: str, mav, t: float | None = None):
-        """The messages of one telemetry stream (names as in onboard.node.Telemetry), encoded with ``mav``."""
+        """The messages of one telemetry stream (names as in onboard.node.process.Telemetry), encoded with ``mav``."""
         t = self.t if t is None else t
         t_ms = int(t * 1000.0) & 0xFFFFFFFF
         est = self.mrac.estimate

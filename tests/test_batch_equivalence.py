@@ -1,4 +1,4 @@
-"""The vectorised batch (sim.batch_plant + onboard.batch_controller) is the scalar path, vehicle by vehicle.
+"""The vectorised batch (sim.batch_plant + onboard.control.batch_controller) is the scalar path, vehicle by vehicle.
 
 The scalar path is the simulator's Vehicle and the onboard's OnboardCore coupled in one process as
 over the vehicle link (tests/inproc.py's coupling: ESC_STATUS in whole RPM at 250 Hz before the
@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from onboard.airframe import load_airframe
-from onboard.batch_controller import BatchTestStandController
+from onboard.control.batch_controller import BatchTestStandController
 from onboard.core import OnboardCore
-from onboard.modifications import make_modification
+from onboard.control.modifications import make_modification
 from protocol.params import PARAMS, coerce
 from sim.batch_plant import BatchPlant
 from sim.cli import resolve_vehicle
@@ -118,7 +118,7 @@ def test_a_batch_of_different_vehicles_follows_each_scalar_run():
 
 @pytest.mark.parametrize("mod,extra", [(1, {"ARC_DZ": 0.001}), (2, {"ARC_SIGMA": 0.01}), (3, {"ARC_SIGMA": 0.5})])
 def test_modifications_follow_the_scalar_ones(mod, extra):
-    # GIVEN the dead-zone, sigma and e-modification of onboard.modifications on the scalar MRAC
+    # GIVEN the dead-zone, sigma and e-modification of onboard.control.modifications on the scalar MRAC
     p = params(ARC_MOD=mod, ARC_GAMMA=2.0, **extra)
     # (the core builds the same modification from ARC_MOD; set it explicitly so the test does not depend on that)
     scalar = Scalar(p, modification=make_modification(mod, deadzone=p["ARC_DZ"], sigma=p["ARC_SIGMA"],

@@ -5,12 +5,12 @@ import sys
 
 import pytest
 
-from harness.bench import KEYS
-from harness.lockstep import soak_figures
+from harness.bench.cli import KEYS
+from harness.bench.lockstep import soak_figures
 
 
 def test_quick_bench_json_has_every_key():
-    done = subprocess.run([sys.executable, "-m", "harness.bench", "--quick", "--json"], capture_output=True, text=True,
+    done = subprocess.run([sys.executable, "-m", "harness.bench.cli", "--quick", "--json"], capture_output=True, text=True,
                           timeout=600)
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout)
@@ -39,7 +39,7 @@ def test_soak_figures_compare_the_first_minute_with_the_end():
 @pytest.mark.slow
 def test_lockstep_soak_memory_does_not_grow():
     # a shortened soak (arc-bench --soak 3600 is the hour): 6 simulated minutes
-    from harness.lockstep import run_lockstep
+    from harness.bench.lockstep import run_lockstep
 
     fig = soak_figures(run_lockstep("case3", duration=360.0, rss_period=1.0))
     assert fig["pass"], fig

@@ -352,8 +352,8 @@ def reference_mrac_update(m, des_x, des_y, des_z, p, q, r, dt, adapt=True):
 def test_mrac_update_is_bit_identical_to_the_general_loops(n_params, tau, modified):
     import copy
 
-    from onboard.modifications import make_modification
-    from onboard.mrac import RateMRAC
+    from onboard.control.modifications import make_modification
+    from onboard.control.mrac import RateMRAC
 
     rnd = random.Random(11)
     fast = RateMRAC(k_gain=(0.8, 1.0, 1.3), gamma=2.0, ref_tau=0.1, actuator_tau=tau, n_params=n_params)
@@ -370,7 +370,7 @@ def test_mrac_update_is_bit_identical_to_the_general_loops(n_params, tau, modifi
 
 
 def test_allocation_speeds_are_the_thrusts_through_sqrt_exactly():
-    from onboard.allocation import Allocator
+    from onboard.control.allocation import Allocator
     from onboard.airframe import load_airframe
     from sim.cli import resolve_vehicle
 

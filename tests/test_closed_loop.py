@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from sim.scenario_run import run_scenario
+from harness.scenarios.run import run_scenario
 
 pytestmark = pytest.mark.slow
 
@@ -17,7 +17,7 @@ REQUIRED_KEYS = {"scenario", "sim_time_s", "wall_time_s", "transport", "inertia_
 
 def test_case1_cli_json_within_2_percent():
     # GIVEN thesis case I (rotational dynamics only, K = Gamma = 1, the fig. 5.3 excitation, 70 s)
-    out = subprocess.run([sys.executable, "-m", "sim.scenario_cli", "case1", "--json"], capture_output=True,
+    out = subprocess.run([sys.executable, "-m", "harness.scenarios.cli", "case1", "--json"], capture_output=True,
                          text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     result = json.loads(out.stdout)

@@ -15,13 +15,13 @@ import math
 
 import pytest
 
-from onboard import flight
-from onboard.attitude_hold import _clamp, quaternion_error
-from onboard.composite import CompositeMRAC
+from onboard.modes import flight_modes as flight
+from onboard.control.attitude_hold import _clamp, quaternion_error
+from onboard.control.composite import CompositeMRAC
 from onboard.core import (EXCITATION_ACCEL, EXCITATION_HOLD_S, HOVER_ACCEL_GATE, MONITOR_PERIOD_S,
                           TEST_STAND_THRUST_FRACTION, OnboardCore, _vertical_accel, _yaw)
-from onboard.attitude_hold import quaternion_from_euler
-from onboard.mass_estimator import MassMode
+from onboard.control.attitude_hold import quaternion_from_euler
+from onboard.estimation.mass_estimator import MassMode
 from protocol.dialect import mavlink
 from test_bench_equivalence import reference_mrac_update
 from tests.inproc import Flight

@@ -80,7 +80,7 @@ def lockstep(tmp_path):
     sim = subprocess.Popen([sys.executable, "-m", "sim.cli", "--vehicle", str(VEHICLE), "--link",
                             f"tcpin:127.0.0.1:{port}"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     onboard = subprocess.Popen(
-        [sys.executable, "-m", "onboard.cli", "--vehicle-link", f"tcp:127.0.0.1:{port}", "--gcs",
+        [sys.executable, "-m", "onboard.node.cli", "--vehicle-link", f"tcp:127.0.0.1:{port}", "--gcs",
          f"udpout:127.0.0.1:{gcs_port}", "--airframe", str(VEHICLE), "--state-dir", str(tmp_path / "state"),
          "--auto"], stdout=subprocess.DEVNULL, stderr=open(tmp_path / "onboard.log", "wb"))
     station.state_dir = tmp_path / "state"

@@ -13,8 +13,8 @@ import time
 import pytest
 
 from onboard.airframe import load_airframe
-from onboard.bench_link import HUMMINGBIRD, ROOT, VehicleDriver, flood_frames, start_onboard, stop
-from onboard.persistence import STATE_FILE, StateStore, airframe_fingerprint
+from harness.bench.link import HUMMINGBIRD, ROOT, VehicleDriver, flood_frames, start_onboard, stop
+from onboard.node.persistence import STATE_FILE, StateStore, airframe_fingerprint
 from protocol import hil_codec
 from protocol.commands import send_command
 from protocol.dialect import mavlink
@@ -160,7 +160,7 @@ def test_a_10000_frame_per_second_flood_is_survived_and_the_loop_keeps_answering
     vehicle = onboard["vehicle"]
     before = len(vehicle.rtts)
     # a separate process floods the GCS port for 2 s (bounded), with valid, bad and oversized frames
-    out = subprocess.run([sys.executable, "-m", "onboard.bench_link", "_flood", str(onboard["port"]), "10000", "2",
+    out = subprocess.run([sys.executable, "-m", "harness.bench.link", "_flood", str(onboard["port"]), "10000", "2",
                           "0"], capture_output=True, text=True, timeout=30, cwd=str(ROOT))
     assert out.returncode == 0, out.stderr
     during = len(vehicle.rtts) - before

@@ -8,10 +8,10 @@ import math
 import pytest
 
 from onboard.airframe import load_airframe
-from onboard.bench_link import HUMMINGBIRD, OnboardRig, VehicleDriver, start_onboard, stop
+from harness.bench.link import HUMMINGBIRD, OnboardRig, VehicleDriver, start_onboard, stop
 from onboard.core import OnboardCore
-from onboard.failsafe import GcsLinkMonitor, VehicleLinkFailsafe, hover_controls
-from onboard.flight import MODE_NUMBER
+from onboard.modes.failsafe import GcsLinkMonitor, VehicleLinkFailsafe, hover_controls
+from onboard.modes.flight_modes import MODE_NUMBER
 from protocol.dialect import mavlink
 from protocol.links import open_link
 from protocol.params import defaults

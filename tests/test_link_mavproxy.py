@@ -16,8 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from onboard.bench_link import OnboardRig
-from onboard.persistence import STATE_FILE
+from harness.bench.link import OnboardRig
+from onboard.node.persistence import STATE_FILE
 from protocol.dialect.install import install, installed
 from protocol.dialect.regenerate import COMMITTED
 

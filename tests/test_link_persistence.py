@@ -12,9 +12,9 @@ import time
 import pytest
 
 from onboard.airframe import load_airframe
-from onboard.bench_link import HUMMINGBIRD, OnboardRig, free_port, run_cli, start_sim, stop
-from onboard.node import NodeConfig, OnboardNode
-from onboard.persistence import STATE_FILE, TEMP_PREFIX, StateStore, airframe_fingerprint, check_state
+from harness.bench.link import HUMMINGBIRD, OnboardRig, free_port, run_cli, start_sim, stop
+from onboard.node.process import NodeConfig, OnboardNode
+from onboard.node.persistence import STATE_FILE, TEMP_PREFIX, StateStore, airframe_fingerprint, check_state
 from protocol.dialect import mavlink
 from protocol.params import PARAMS, validate
 
@@ -142,7 +142,7 @@ def test_sigkill_at_100_random_moments_always_leaves_a_valid_state_file(tmp_path
     argv = ["--vehicle-link", f"tcp:127.0.0.1:{port}", "--gcs", "none", "--airframe", str(HUMMINGBIRD),
             "--state-dir", str(state_dir), "--auto", "--save-period", "0.02"]
     ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(["onboard.cli", "onboard.node", "onboard.core"])
+    ctx.set_forkserver_preload(["onboard.node.cli", "onboard.node.process", "onboard.core"])
     rng = random.Random(6)
     path = state_dir / STATE_FILE
     interrupted_saves = 0

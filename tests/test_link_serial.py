@@ -6,8 +6,8 @@ import time
 
 import pytest
 
-from onboard.bench_link import OnboardRig, PtyRadio
-from onboard.links import GcsLink
+from harness.bench.link import OnboardRig, PtyRadio
+from onboard.node.links import GcsLink
 from protocol.commands import send_command
 from protocol.dialect import mavlink
 from protocol.links import SerialWriter, open_link

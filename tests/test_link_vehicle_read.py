@@ -2,7 +2,7 @@
 import socket
 import time
 
-from onboard.links import VehicleLink
+from onboard.node.links import VehicleLink
 
 
 def test_read_ready_gives_what_is_waiting_none_when_nothing_and_empty_bytes_when_closed():

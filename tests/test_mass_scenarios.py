@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from sim.scenario_run import run_scenario
+from harness.scenarios.run import run_scenario
 
 pytestmark = pytest.mark.slow
 

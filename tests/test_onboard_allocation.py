@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from onboard.airframe import Airframe, geometry_rotors
-from onboard.allocation import AllocationError, Allocator, effectiveness_matrix
+from onboard.control.allocation import AllocationError, Allocator, effectiveness_matrix
 
 KN = 5.0e-6
 KM = 0.016

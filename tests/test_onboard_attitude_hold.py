@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from onboard.attitude_hold import (
+from onboard.control.attitude_hold import (
     AltitudeHold,
     AttitudeHold,
     advance_yaw,

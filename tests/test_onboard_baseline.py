@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from onboard.baseline import ProportionalRateController
+from onboard.control.baseline import ProportionalRateController
 
 
 def test_torque_is_minus_gain_times_rate_error_per_axis():

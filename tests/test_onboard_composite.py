@@ -8,12 +8,12 @@ import random
 import numpy as np
 import pytest
 
-from onboard.angular_accel import AngularAccelerationKF
-from onboard.composite import CompositeMRAC, RecursiveIV, torque_regressor
-from onboard.excitation import TEST_STAND
-from onboard.mrac import RateMRAC
-from onboard.projection import BoxProjection
-from onboard.rls import RecursiveLeastSquares
+from onboard.estimation.angular_accel import AngularAccelerationKF
+from onboard.control.composite import CompositeMRAC, RecursiveIV, torque_regressor
+from onboard.modes.calibration_manoeuvre import TEST_STAND
+from onboard.control.mrac import RateMRAC
+from onboard.control.projection import BoxProjection
+from onboard.estimation.rls import RecursiveLeastSquares
 from test_onboard_modifications import FastPlant
 from test_onboard_mrac import J_HUMMINGBIRD, stand_rates
 

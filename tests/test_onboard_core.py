@@ -2,7 +2,7 @@
 
 import pytest
 
-from onboard import flight
+from onboard.modes import flight_modes as flight
 from protocol.dialect import mavlink
 from tests.inproc import Flight
 

@@ -6,7 +6,7 @@ import pytest
 from protocol.commands import send_command
 from protocol.dialect import mavlink
 from protocol.param_client import ParamClient, ParamError
-from sim.scenario_run import LiveRun
+from harness.scenarios.run import LiveRun
 
 pytestmark = pytest.mark.slow
 TARGET = (1, 1)

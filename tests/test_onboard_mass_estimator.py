@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from onboard.attitude_hold import quaternion_from_euler
-from onboard.mass_estimator import (
+from onboard.control.attitude_hold import quaternion_from_euler
+from onboard.estimation.mass_estimator import (
     MassEstimator,
     MassMode,
     calibrate_kn,

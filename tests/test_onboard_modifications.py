@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from onboard.modifications import (DeadZone, EModification, SigmaModification, make_modification)
-from onboard.mrac import RateMRAC
-from onboard.projection import (BoxProjection, InertiaTensorProjection, make_projection, sym3_eigenvalues,
+from onboard.control.modifications import (DeadZone, EModification, SigmaModification, make_modification)
+from onboard.control.mrac import RateMRAC
+from onboard.control.projection import (BoxProjection, InertiaTensorProjection, make_projection, sym3_eigenvalues,
                                 sym3_max_eigenpair)
 from test_onboard_mrac import J_HUMMINGBIRD, RotationalPlant
 

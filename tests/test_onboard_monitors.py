@@ -8,13 +8,13 @@ import pytest
 from filterpy.kalman import KalmanFilter
 
 from onboard.airframe import Airframe, geometry_rotors
-from onboard.allocation import Allocator
-from onboard.angular_accel import AngularAccelerationKF, discrete_model
-from onboard.drift_monitor import FLAG_ADAPTATION_FROZEN, FLAG_BURSTING, FLAG_DRIFT, DriftMonitor
-from onboard.excitation import TEST_STAND
-from onboard.excitation_monitor import ExcitationMonitor, information_matrix, regressor_w, sigma_min
-from onboard.mrac import RateMRAC
-from onboard.torque_bound import TorqueBound, TorqueCapacity, reference_bounds, torque_bound
+from onboard.control.allocation import Allocator
+from onboard.estimation.angular_accel import AngularAccelerationKF, discrete_model
+from onboard.estimation.drift_monitor import FLAG_ADAPTATION_FROZEN, FLAG_BURSTING, FLAG_DRIFT, DriftMonitor
+from onboard.modes.calibration_manoeuvre import TEST_STAND
+from onboard.estimation.excitation_monitor import ExcitationMonitor, information_matrix, regressor_w, sigma_min
+from onboard.control.mrac import RateMRAC
+from onboard.estimation.torque_bound import TorqueBound, TorqueCapacity, reference_bounds, torque_bound
 from test_onboard_modifications import FastPlant, fly, yaw_square
 from test_onboard_mrac import J_HUMMINGBIRD, RotationalPlant, stand_rates
 

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from onboard.motor_gain import MotorGainEstimator
+from onboard.control.motor_gain import MotorGainEstimator
 
 MAX_SPEED = 900.0
 TAU = 0.05
@@ -129,7 +129,7 @@ def test_old_data_is_forgotten():
 
 
 def test_restored_gains_are_used_at_once_and_clamped():
-    from onboard.motor_gain import MotorGainEstimator
+    from onboard.control.motor_gain import MotorGainEstimator
     est = MotorGainEstimator(4, 1000.0)
     est.restore([0.9, 0.91, 3.0, float("nan")])
     assert est.gains == [0.9, 0.91, 1.5, 1.0]

@@ -7,9 +7,9 @@ import random
 import numpy as np
 import pytest
 
-from onboard.excitation import IN_FLIGHT, TEST_STAND, CalibrationManoeuvre
-from onboard.mrac import RateMRAC
-from onboard.reference_model import FirstOrderReference
+from onboard.modes.calibration_manoeuvre import IN_FLIGHT, TEST_STAND, CalibrationManoeuvre
+from onboard.control.mrac import RateMRAC
+from onboard.control.reference_model import FirstOrderReference
 
 J_HUMMINGBIRD = (5.6e-3, 5.6e-3, 8.9e-3)  # thesis sec. 5.3.1
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter
 
-from onboard.rls import RecursiveLeastSquares, ScalarRLS
+from onboard.estimation.rls import RecursiveLeastSquares, ScalarRLS
 
 THETA_TRUE = np.array([0.7, -1.3, 2.1])
 

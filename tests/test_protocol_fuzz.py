@@ -9,10 +9,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from onboard.airframe import load_airframe
-from onboard.bench_link import HUMMINGBIRD
-from onboard.flight import MODE_NUMBER
-from onboard.links import GcsLink
-from onboard.node import NodeConfig, OnboardNode
+from harness.bench.link import HUMMINGBIRD
+from onboard.modes.flight_modes import MODE_NUMBER
+from onboard.node.links import GcsLink
+from onboard.node.process import NodeConfig, OnboardNode
 from protocol.dialect import mavlink
 from protocol.param_server import ParamServer
 from protocol.params import PARAMS, validate

@@ -22,11 +22,11 @@ import pytest
 matplotlib = importlib.import_module("matplotlib")  # a dependency of the test extra: fail, never skip
 import matplotlib.image as mpimg  # noqa: E402
 
-from sim.report import catalogue as C  # noqa: E402
-from sim.report.build import SelectionError, build_report, select  # noqa: E402
-from sim.report.cli import main  # noqa: E402
-from sim.report.telemetry import FlightTelemetry, read_tlog  # noqa: E402
-from sim.scenarios import SCENARIOS, Scenario  # noqa: E402
+from harness.report import catalogue as C  # noqa: E402
+from harness.report.build import SelectionError, build_report, select  # noqa: E402
+from harness.report.cli import main  # noqa: E402
+from harness.report.telemetry import FlightTelemetry, read_tlog  # noqa: E402
+from harness.scenarios.definitions import SCENARIOS, Scenario  # noqa: E402
 
 TRUTH = [5.6e-3, 5.6e-3, 8.9e-3]
 ALL_FIGURES = [spec.id for spec in C.CATALOGUE]  # not "all": that would also run scenarios the catalogue lacks
@@ -118,7 +118,7 @@ def truth_rows(duration=30.0, masses=((0.0, MASS),), inertia=TRUTH):
 
 
 def synthetic_result(name, tel, **extra):
-    from sim.scenarios import inertia_summary
+    from harness.scenarios.definitions import inertia_summary
     n = len(extra.get("inertia_true", TRUTH))
     truth = extra.pop("inertia_true", TRUTH)
     r = {"scenario": name, "vehicle": "hummingbird", "sim_time_s": tel.rate_t[-1], "wall_time_s": 1.0,
@@ -340,7 +340,7 @@ def test_table_regenerated_from_a_real_case1_run_agrees_with_its_json(tmp_path):
 def record_tlog(scenario_name: str, tlog: str, duration: float) -> None:
     """Run the simulator and the onboard (with --tlog) as run_scenario does; nobody reads the GCS link."""
     from sim.cli import resolve_vehicle
-    from sim.scenario_run import free_port, onboard_command, sim_command
+    from harness.scenarios.run import free_port, onboard_command, sim_command
 
     base = SCENARIOS[scenario_name]
     scenario = Scenario(**{**base.__dict__, "duration": duration})
@@ -383,7 +383,7 @@ def test_a_tlog_recorded_from_a_real_flight_gives_the_estimate_and_rate_plots(tm
 
 
 def test_long_series_are_thinned_to_their_envelope_keeping_the_peaks():
-    from sim.report.figures import MAX_POINTS, thin
+    from harness.report.figures import MAX_POINTS, thin
     t = [k * 1e-3 for k in range(100_000)]
     y = [math.sin(k * 0.01) + (5.0 if k == 54_321 else 0.0) - (7.0 if k == 99_998 else 0.0) for k in range(100_000)]
     tt, yy = thin(t, y)

@@ -4,7 +4,7 @@ dead-zone on the thesis's bursting setup (fig. 5.10)."""
 
 import pytest
 
-from sim.scenario_run import run_scenario
+from harness.scenarios.run import run_scenario
 
 pytestmark = pytest.mark.slow
 

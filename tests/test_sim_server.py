@@ -11,7 +11,7 @@ import pytest
 
 from protocol import hil_codec
 from protocol.dialect import mavlink
-from sim.scenario_run import free_port
+from harness.scenarios.run import free_port
 
 HIL_SENSOR = 107
 

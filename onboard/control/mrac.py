@@ -1,0 +1,286 @@
+"""Model reference adaptive control of the body rates with online inertia estimation (thesis ch. 5).
+
+Plant (eq. 5.1): J w_dot + w x J w = tau.  With the parameter vector J_bar and the transformation
+T(w) (eq. 5.3/5.4 for the full tensor, eq. 5.23/5.24 for the diagonal), w x J w = w^x T(w) J_bar
+and J a = T(a) J_bar (eq. 5.12), so the rate error obeys
+
+    J e_dot = tau - F J_bar,          F = w^x T(w) + T(w_ref_dot)           (eq. 5.18, 5.19)
+
+and the control and adaptation laws
+
+    tau     = -K e + F J_hat                                                 (eq. 5.21)
+    J_hat'  = -Gamma F^T e                                                   (eq. 5.20)
+
+make V = 1/2 (e^T J e + J_tilde^T Gamma^-1 J_tilde) (eq. 5.30) non-increasing, V' = -e^T K e (eq. 5.36).
+Note: eq. 5.19 is written with (w_tilde + w_des), i.e. the measured rate w, and the text's eq. 5.9
+defines the error against w_des; the block diagrams (fig. 5.2) feed the reference model's output
+w_ref into the error, which is what we do (w_des -> reference model -> w_ref, w_ref_dot).
+
+Actuator lag (thesis sec. 5.3.2, "pseudo-hedge").  The motors deliver the commanded torque through
+a first-order lag G(s) = 1/(tau_m s + 1) (sec. 3.4).  Fed straight into eq. 5.20 the lag biases the
+estimate (ARCHITECTURE.md sec. 6: about 15 % low for a 0.2 s reference model).  We account for it
+the way pseudo-control hedging does: the reference the vehicle is asked to follow is the reference
+model's output passed through the actuator model, w_m = G w_ref, and the regressor that drives the
+adaptation is passed through the same model, F_f = G F.  With tau = -K e + F J_hat and a slowly
+varying J_hat the actuator delivers G tau ~ -K G e + F_f J_hat, so with e = w - w_m
+
+    J e_dot = -K G e + F_f J_tilde + (G[w^x T(w)] - w^x T(w)) J_bar
+
+which is eq. 5.28 with F replaced by F_f, plus a residual that is quadratic in the rates and small
+for the rates a multirotor flies; the law J_hat' = -Gamma F_f^T e is then unbiased.  With
+tau_m = 0 the filter is the identity and the laws are exactly eq. 5.20/5.21.
+
+Discrete time (ARCHITECTURE.md sec. 6): the law runs at a fixed step dt.  The adaptation is
+integrated with forward Euler, stable while roughly Gamma |F|^2 / K dt < 2; the reference model and
+the actuator model are integrated exactly.
+
+Pure: plain floats in the per-step method, no clock, no I/O.  Modifications of the adaptation law
+(dead-zone, sigma, e-modification, projection: thesis sec. 4.4.2) plug in through ``modification``.
+"""
+
+from __future__ import annotations
+
+import math
+
+from onboard.control.reference_model import FirstOrderReference
+
+
+class RateMRAC:
+    """MRAC rate controller; ``update`` returns the body torque command (Nm, body FRD).
+
+    ``n_params`` is 3 (diagonal inertia, eq. 5.23) or 6 (full tensor, eq. 5.3: Jxx, Jyy, Jzz, Jyz,
+    Jxz, Jxy).  Gains ``k_gain`` (Nm/(rad/s)) and ``gamma`` are per axis / per parameter.
+    """
+
+    def __init__(
+        self,
+        k_gain=(1.0, 1.0, 1.0),
+        gamma=(1.0, 1.0, 1.0),
+        ref_tau: float = 0.1,
+        actuator_tau: float = 0.05,
+        inertia0=None,
+        n_params: int = 3,
+    ) -> None:
+        if n_params not in (3, 6):
+            raise ValueError(f"n_params must be 3 or 6, got {n_params}")
+        self.n_params = n_params
+        self.reference = FirstOrderReference(ref_tau)
+        self.set_gains(k_gain, gamma)
+        self.actuator_tau = float(actuator_tau)
+        self._act_dt = -1.0
+        self._act_alpha = 1.0
+        self.estimate = [0.0] * n_params
+        if inertia0 is not None:
+            self.set_estimate(inertia0)
+        self.modification = None  # callable(estimate, step, ex, ey, ez, dt) -> new estimate, see onboard/control/modifications.py
+        self.reset_tracking()
+
+    # ----------------------------------------------------------------- settings
+    def set_gains(self, k_gain, gamma) -> None:
+        k = _triple(k_gain, "k_gain")
+        g = list(gamma) if hasattr(gamma, "__len__") else [float(gamma)] * self.n_params
+        if len(g) == 3 and self.n_params == 6:
+            g = g + g
+        if len(g) != self.n_params:
+            raise ValueError(f"gamma needs {self.n_params} entries, got {len(g)}")
+        for value in k + g:
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"gains must be finite and >= 0, got {value}")
+        self.k_gain = k
+        self.gamma = [float(x) for x in g]
+
+    def set_estimate(self, values) -> None:
+        values = [float(v) for v in values]
+        if len(values) == 3 and self.n_params == 6:
+            values = values + [0.0, 0.0, 0.0]
+        if len(values) != self.n_params or not all(math.isfinite(v) for v in values):
+            raise ValueError(f"inertia estimate needs {self.n_params} finite values, got {values}")
+        self.estimate = values
+
+    def set_actuator_tau(self, tau: float) -> None:
+        if not (math.isfinite(tau) and tau >= 0.0):
+            raise ValueError(f"actuator time constant must be >= 0 s, got {tau}")
+        self.actuator_tau = float(tau)
+        self._act_dt = -1.0
+
+    def reset_tracking(self) -> None:
+        """Forget the reference and filter states (not the estimate): on arming, after landing."""
+        self.reference.reset()
+        self.ref_rate = [0.0, 0.0, 0.0]     # w_ref at the current sample
+        self.model_rate = [0.0, 0.0, 0.0]   # w_m = G w_ref, what the vehicle is asked to follow
+        self.error = [0.0, 0.0, 0.0]        # e = w - w_m
+        self.torque = [0.0, 0.0, 0.0]
+        self._f_filtered = [0.0] * (3 * self.n_params)
+
+    # ----------------------------------------------------------------- the law
+    def update(self, des_x, des_y, des_z, p, q, r, dt, adapt=True):
+        """One control step: desired and measured body rates (rad/s), step dt (s).
+
+        Returns (L, M, N) in Nm.  ``adapt`` False freezes the estimate (thrust gate, sec. 5.4).
+        """
+        ref = self.reference
+        wrx, wry, wrz = ref.rate_x, ref.rate_y, ref.rate_z
+        ref.step(des_x, des_y, des_z, dt)
+        ax, ay, az = ref.accel_x, ref.accel_y, ref.accel_z
+        rr = self.ref_rate
+        rr[0], rr[1], rr[2] = wrx, wry, wrz
+        if self.n_params != 3:
+            return self._update_general(wrx, wry, wrz, ax, ay, az, p, q, r, dt, adapt)
+
+        # The diagonal law (eq. 5.23/5.24) with the loops written out: the same operations in the
+        # same order as the general code (_update_general; the hot path, 2.5x faster).
+        # F (eq. 5.19) row-major: (ax, -r q, q r | r p, ay, -p r | -q p, p q, az)
+        f1 = -r * q
+        f2 = q * r
+        f3 = r * p
+        f5 = -p * r
+        f6 = -q * p
+        f7 = p * q
+        if dt != self._act_dt:
+            self._act_dt = dt
+            self._act_alpha = 1.0 if self.actuator_tau <= 0.0 else 1.0 - math.exp(-dt / self.actuator_tau)
+        beta = self._act_alpha
+        wm = self.model_rate
+        if beta >= 1.0:
+            wm[0], wm[1], wm[2] = wrx, wry, wrz
+            g0, g1, g2, g3, g4, g5, g6, g7, g8 = ax, f1, f2, f3, ay, f5, f6, f7, az
+        else:
+            ff = self._f_filtered
+            g0 = ff[0] = ff[0] + (ax - ff[0]) * beta
+            g1 = ff[1] = ff[1] + (f1 - ff[1]) * beta
+            g2 = ff[2] = ff[2] + (f2 - ff[2]) * beta
+            g3 = ff[3] = ff[3] + (f3 - ff[3]) * beta
+            g4 = ff[4] = ff[4] + (ay - ff[4]) * beta
+            g5 = ff[5] = ff[5] + (f5 - ff[5]) * beta
+            g6 = ff[6] = ff[6] + (f6 - ff[6]) * beta
+            g7 = ff[7] = ff[7] + (f7 - ff[7]) * beta
+            g8 = ff[8] = ff[8] + (az - ff[8]) * beta
+        ex = p - wm[0]
+        ey = q - wm[1]
+        ez = r - wm[2]
+        err = self.error
+        err[0], err[1], err[2] = ex, ey, ez
+
+        # Control law eq. 5.21 with the unfiltered F.
+        j = self.estimate
+        j0, j1, j2 = j[0], j[1], j[2]
+        k = self.k_gain
+        tx = -k[0] * ex + ax * j0 + f1 * j1 + f2 * j2
+        ty = -k[1] * ey + f3 * j0 + ay * j1 + f5 * j2
+        tz = -k[2] * ez + f6 * j0 + f7 * j1 + az * j2
+        tau = self.torque
+        tau[0], tau[1], tau[2] = tx, ty, tz
+
+        # Adaptation law eq. 5.20 on the filtered regressor, forward Euler.
+        if adapt:
+            g = self.gamma
+            s0 = -g[0] * (g0 * ex + g3 * ey + g6 * ez) * dt
+            s1 = -g[1] * (g1 * ex + g4 * ey + g7 * ez) * dt
+            s2 = -g[2] * (g2 * ex + g5 * ey + g8 * ez) * dt
+            if self.modification is None:
+                j[0] = j0 + s0
+                j[1] = j1 + s1
+                j[2] = j2 + s2
+            else:
+                self.estimate = self.modification(j, [s0, s1, s2], ex, ey, ez, dt)
+
+        # Advance the actuator-model reference to the next sample, exactly (see _update_general).
+        if beta < 1.0:
+            lead = dt - self.actuator_tau * beta
+            wm[0] += (wrx - wm[0]) * beta + ax * lead
+            wm[1] += (wry - wm[1]) * beta + ay * lead
+            wm[2] += (wrz - wm[2]) * beta + az * lead
+        return tx, ty, tz
+
+    def _update_general(self, wrx, wry, wrz, ax, ay, az, p, q, r, dt, adapt):
+        """``update`` for any number of parameters (the full tensor, eq. 5.3), with loops."""
+        # F (eq. 5.19), built row-major from the measured rate and the reference acceleration.
+        if self.n_params == 3:
+            f = (ax, -r * q, q * r,
+                 r * p, ay, -p * r,
+                 -q * p, p * q, az)
+        else:
+            f = (ax, -r * q, q * r, q * q - r * r, q * p + az, -r * p + ay,
+                 r * p, ay, -p * r, -p * q + az, r * r - p * p, r * q + ax,
+                 -q * p, p * q, az, p * r + ay, -q * r + ax, p * p - q * q)
+
+        # Actuator model G: w_m = G w_ref and F_f = G F (exact discretisation; identity if tau_m = 0).
+        if dt != self._act_dt:
+            self._act_dt = dt
+            self._act_alpha = 1.0 if self.actuator_tau <= 0.0 else 1.0 - math.exp(-dt / self.actuator_tau)
+        beta = self._act_alpha
+        wm = self.model_rate
+        if beta >= 1.0:
+            wm[0], wm[1], wm[2] = wrx, wry, wrz
+            ff = list(f)
+        else:
+            ff = self._f_filtered
+            for i in range(len(ff)):
+                ff[i] += (f[i] - ff[i]) * beta
+        ex = p - wm[0]
+        ey = q - wm[1]
+        ez = r - wm[2]
+        self.error[0], self.error[1], self.error[2] = ex, ey, ez
+
+        # Control law eq. 5.21 with the unfiltered F: the actuator applies the lag itself.
+        j = self.estimate
+        k = self.k_gain
+        n = self.n_params
+        tx = -k[0] * ex
+        ty = -k[1] * ey
+        tz = -k[2] * ez
+        for c in range(n):
+            jc = j[c]
+            tx += f[c] * jc
+            ty += f[n + c] * jc
+            tz += f[2 * n + c] * jc
+        self.torque[0], self.torque[1], self.torque[2] = tx, ty, tz
+
+        # Adaptation law eq. 5.20 on the filtered regressor, forward Euler.
+        if adapt:
+            g = self.gamma
+            step = [
+                -g[c] * (ff[c] * ex + ff[n + c] * ey + ff[2 * n + c] * ez) * dt
+                for c in range(n)
+            ]
+            if self.modification is None:
+                for c in range(n):
+                    j[c] += step[c]
+            else:
+                self.estimate = self.modification(j, step, ex, ey, ez, dt)
+
+        # Advance the actuator-model reference to the next sample, exactly: over the step the
+        # reference rises linearly (w_ref_dot = a constant, the reference model's mean acceleration),
+        # so w_m = G w_ref obeys w_m' = (w_ref(s) - w_m) / tau_m with w_ref(s) = w_ref + a s, whose
+        # solution at s = dt is  w_m + beta (w_ref - w_m) + a (dt - tau_m beta).  The last term is the
+        # motors' response within the step (a zero-order-hold model of it lagged the plant by one
+        # sample and biased the estimate high, e.g. 30 % on square-wave yaw at K = 0.1).
+        if beta < 1.0:
+            lead = dt - self.actuator_tau * beta
+            wm[0] += (wrx - wm[0]) * beta + ax * lead
+            wm[1] += (wry - wm[1]) * beta + ay * lead
+            wm[2] += (wrz - wm[2]) * beta + az * lead
+        return tx, ty, tz
+
+    def lyapunov(self, inertia_true) -> float:
+        """V of eq. 5.30 for a known true inertia (diagonal or 6-vector): for tests and analysis."""
+        jt = list(inertia_true) + ([0.0, 0.0, 0.0] if len(inertia_true) == 3 and self.n_params == 6 else [])
+        e = self.error
+        if len(jt) == 3:
+            kinetic = jt[0] * e[0] ** 2 + jt[1] * e[1] ** 2 + jt[2] * e[2] ** 2
+        else:
+            jxx, jyy, jzz, jyz, jxz, jxy = jt
+            ex, ey, ez = e
+            kinetic = (jxx * ex * ex + jyy * ey * ey + jzz * ez * ez
+                       + 2.0 * (jxy * ex * ey + jxz * ex * ez + jyz * ey * ez))
+        param = sum((self.estimate[c] - jt[c]) ** 2 / self.gamma[c] for c in range(self.n_params) if self.gamma[c] > 0)
+        return 0.5 * (kinetic + param)
+
+
+def _triple(value, name):
+    if hasattr(value, "__len__"):
+        out = [float(x) for x in value]
+        if len(out) != 3:
+            raise ValueError(f"{name} needs 3 entries, got {len(out)}")
+        return out
+    return [float(value)] * 3

@@ -1,3 +1,0 @@
-from sim.report.cli import main
-
-raise SystemExit(main())
