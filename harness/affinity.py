@@ -1,4 +1,4 @@
-"""Putting the two lockstep processes on one CPU (issue 7): the runners' helper, Linux only, no-op elsewhere.
+"""Putting the two lockstep processes on one CPU: the runners' helper, Linux only, no-op elsewhere.
 
 In lockstep the simulator and the autopilot never run at the same time: each waits for the other's
 frame.  A second core therefore buys nothing, while every hand-over between two cores is a

@@ -2,7 +2,7 @@
 
 The vehicle link carries one HIL_SENSOR (simulator -> autopilot) and one
 HIL_ACTUATOR_CONTROLS (autopilot -> simulator) per step. pymavlink spends about
-13 us packing and 23 us parsing each of them (ARCHITECTURE.md, sec. 5), which caps
+13 us packing and 23 us parsing each of them (docs/architecture.md sec. 5), which caps
 a lockstep run well below ten times real time, so these two are packed and
 unpacked here with one precompiled ``struct`` each. Everything else still goes
 through the generated dialect (:func:`parse_slow`).

@@ -35,7 +35,8 @@ thrust exceeds its weight. Touching down (z would become > 0) puts it back on th
 `rotational_only=True` is the thesis's test stand (simulation cases I-III): position and velocity are
 frozen, there is no gravity and no ground; only q and w integrate.
 
-The step is written in plain floats (no numpy): see docs/HELPERS_COMMON.md on the hot path.
+The step is written in plain floats (no numpy): a 1 kHz step cannot afford numpy on
+3-vectors (docs/architecture.md sec. 5).
 """
 from __future__ import annotations
 

@@ -3,7 +3,7 @@
 The scalar path is the simulator's Vehicle and the onboard's OnboardCore coupled in one process as
 over the vehicle link (tests/inproc.py's coupling: ESC_STATUS in whole RPM at 250 Hz before the
 HIL_SENSOR of the same sample, the controls of the cycle applied for the next step).  A batch of one
-must follow it within 1e-9 for 10 s (the issue's bound), and a batch of several different vehicles
+must follow it within 1e-9 for 10 s, and a batch of several different vehicles
 must follow each vehicle's own scalar run.
 """
 import math

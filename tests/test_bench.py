@@ -1,4 +1,4 @@
-"""arc-bench runs and reports every figure of issue 7 (the figures themselves are not tested: no timed tests)."""
+"""arc-bench runs and reports every speed and memory figure (the figures themselves are not tested: no timed tests)."""
 import json
 import subprocess
 import sys
@@ -38,7 +38,7 @@ def test_soak_figures_compare_the_first_minute_with_the_end():
 
 @pytest.mark.slow
 def test_lockstep_soak_memory_does_not_grow():
-    # a shortened soak (arc-bench --soak 3600 is the issue's hour): 6 simulated minutes
+    # a shortened soak (arc-bench --soak 3600 is the full hour): 6 simulated minutes
     from harness.bench.lockstep import run_lockstep
 
     fig = soak_figures(run_lockstep("case3", duration=360.0, rss_period=1.0))

@@ -1,4 +1,4 @@
-"""The hot path's extra fast codec paths (issue 7) against pymavlink: same bytes, same objects.
+"""The hot path's extra fast codec paths against pymavlink: same bytes, same objects.
 
 The simulator's low-rate messages (HIL_STATE_QUATERNION, ESC_STATUS, BATTERY_STATUS) are packed
 by ``protocol.hil_codec`` instead of pymavlink's generic pack, and ``parse_slow`` builds the

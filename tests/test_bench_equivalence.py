@@ -1,10 +1,10 @@
-"""The optimised simulator hot path (issue 7) gives bit-identical results to the straightforward code.
+"""The optimised simulator hot path gives bit-identical results to the straightforward code.
 
 ``sim.rigid_body.RigidBody.step`` (RK4 stages written out), ``sim.motors.Motors.step`` (one pass),
 ``sim.vehicle.Vehicle.step`` and ``sim.server.SimServer``'s frames (the lean codec instead of
 pymavlink, the truth row written while the autopilot computes) were rewritten for speed.  The
 straightforward versions they replaced are kept here, verbatim, as the reference: every state
-variable must agree exactly (==, which is stronger than the 1e-12 the issue asks for), every frame
+variable must agree exactly (==, which is stronger than a 1e-12 tolerance), every frame
 byte for byte.
 """
 import math
@@ -301,7 +301,7 @@ def test_server_frames_are_byte_identical_to_the_pymavlink_version(test_stand):
 
 
 # ---------------------------------------------------------------- onboard hot path (proposed optimisations)
-# The onboard files belong to the lead; these tests hold today and must keep holding once the
+# Reference versions of the onboard's hot path: these tests hold today and must keep holding once the
 # optimised MRAC (loops written out for 3 parameters) and allocation (two passes) are applied.
 
 def reference_mrac_update(m, des_x, des_y, des_z, p, q, r, dt, adapt=True):

@@ -1,4 +1,4 @@
-"""Issue 4's scenarios over real processes: composite adaptation against MRAC on the same inputs
+"""The robust-adaptation scenarios over real processes: composite adaptation against MRAC on the same inputs
 and noise (thesis fig. 5.12), the six-parameter law on a vehicle with products of inertia, and the
 dead-zone on the thesis's bursting setup (fig. 5.10)."""
 

@@ -59,7 +59,7 @@ def test_runs_are_every_grid_point_times_the_repetitions_drawn_from_the_seed():
 
 
 def test_a_huge_gain_diverges_and_the_thesis_gain_does_not():
-    # Gamma = 64 with K = 1 at 1 kHz breaks the discrete law's stability bound (ARCHITECTURE.md sec. 6)
+    # Gamma = 64 with K = 1 at 1 kHz breaks the discrete law's stability bound (docs/architecture.md sec. 6)
     cfg = small(duration=6.0)
     rows = [row for spec in chunk_specs(cfg, expand(cfg)) for row in run_chunk(spec)]
     by_gamma = {g: [r["diverged"] for r in rows if r["ARC_GAMMA"] == g and r["ARC_DZ"] == 0.0] for g in (1.0, 64.0)}

@@ -1,4 +1,4 @@
-"""arc-bench: the issue 7 figures in one command (hot paths, lockstep, batch, memory), with the machine named.
+"""arc-bench: the speed and memory figures in one command (hot paths, lockstep, batch, memory), with the machine named.
 
     arc-bench [--json] [--quick] [--repeat N] [--only KEY[,KEY...]] [--soak SECONDS]
 
@@ -49,7 +49,7 @@ KEYS = ("machine", "onboard_step_us", "onboard_step_composite_us", "onboard_cycl
         "sim_server_step_us", "lockstep_rtf_1khz", "lockstep_rtf_250hz", "gcs_ingest_msgs_per_s",
         "batch_vehicle_steps_per_s", "onboard_rss_mb", "sim_rss_mb", "gcs_rss_mb", "flood_latency")
 
-TARGETS = {  # issue 7, "Must show"
+TARGETS = {  # what each figure must reach
     "onboard_step_us": ("<=", 15.0), "onboard_step_composite_us": ("<=", 40.0), "onboard_cycle_us": ("<=", 60.0),
     "sim_step_us": ("<=", 25.0), "lockstep_rtf_1khz": (">=", 10.0), "lockstep_rtf_250hz": (">=", 30.0),
     "batch_vehicle_steps_per_s": (">=", 2e6), "onboard_rss_mb": ("<=", 80.0),
@@ -84,7 +84,7 @@ def _compact(stats: dict) -> dict:
 
 
 def _optional(module: str, function: str):
-    """``module.function`` if both exist, else None (for measurements other engineers own)."""
+    """``module.function`` if both exist, else None (a measurement whose module is not installed)."""
     if importlib.util.find_spec(module.rsplit(".", 1)[0]) is None:
         return None
     try:
@@ -287,7 +287,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3, help="lockstep runs per rate (best and median reported)")
     ap.add_argument("--only", default=None, help="comma-separated groups: onboard, sim, lockstep, batch, gcs, flood")
     ap.add_argument("--soak", type=float, default=None, metavar="SECONDS",
-                    help="also run a lockstep soak of this many simulated seconds (3600 for the issue's hour)")
+                    help="also run a lockstep soak of this many simulated seconds (3600: an hour)")
     args = ap.parse_args(argv)
     only = set(args.only.split(",")) if args.only else None
     out = run(quick=args.quick, repeat=max(1, args.repeat), only=only, soak=args.soak, progress=not args.json)

@@ -1,4 +1,4 @@
-"""Measuring the onboard hot path (issue 7): one control cycle of ``OnboardCore``, with and without the codec.
+"""Measuring the onboard hot path: one control cycle of ``OnboardCore``, with and without the codec.
 
 Not an algorithm and not part of the flying process: the benchmark (``harness.bench.cli``, ``arc-bench``)
 and the profiling notes use it.  ``hover_core()`` builds a core the way the node does (parameter

@@ -1,4 +1,4 @@
-"""Measuring the simulator's hot path (issue 7): one 1 kHz physics step with motors and sensors.
+"""Measuring the simulator's hot path: one 1 kHz physics step with motors and sensors.
 
 ``measure_sim_step`` times ``Vehicle.step`` (motors, RK4 rigid body, battery, payload events) plus
 ``Vehicle.sensors`` (gyro, accelerometer, magnetometer, barometer, noise drawn) for a Hummingbird

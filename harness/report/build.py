@@ -152,8 +152,7 @@ def _figure(spec, results, available, report: Report, log) -> None:
     failed = [r.key for r in spec.runs if isinstance(results.get(r.key), Exception)]
     fig_label = spec.label
     if missing:
-        msg = (f"{fig_label}: skipped, scenario {', '.join(missing)} not available"
-               + (f" (being added in {spec.issue})" if spec.issue else ""))
+        msg = f"{fig_label}: skipped, scenario {', '.join(missing)} not available"
         report.skipped.append(msg)
         log(f"arc-report: {msg}")
     elif failed:
@@ -173,7 +172,7 @@ def _figure(spec, results, available, report: Report, log) -> None:
         absent = sorted({r.scenario for r in needed} - available)
         broken = [k for k in keys if isinstance(results.get(k), Exception)]
         if absent:
-            ours = C.NOT_AVAILABLE + f" ({', '.join(absent)}" + (f", {spec.issue})" if spec.issue else ")")
+            ours = C.NOT_AVAILABLE + f" ({', '.join(absent)})"
             verdict = "—"
         elif broken:
             ours, verdict = f"run failed: {results[broken[0]]}", "—"

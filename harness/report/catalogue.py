@@ -53,7 +53,6 @@ class FigureSpec:
     draw: Callable            # draw(results) -> Figure
     rows: tuple               # Rows
     optional_runs: tuple = () # drawn in when their scenario exists (e.g. kn wrong in fig. 6.2)
-    issue: str = ""           # where a missing scenario is being built
 
     @property
     def label(self) -> str:
@@ -301,7 +300,7 @@ def _payload_row(key: str, limit: float):
         times = get(r, "payload_reconverge_s")
         ok = bool(times) and all(t is not None and t <= limit for t in times)
         ours = f"{nums(times)} s per event (`payload_reconverge_s` {nums(times)} s)"
-        return ours, verdict(ok, f"every event re-converged within {num(limit)} s (issue 3's target)")
+        return ours, verdict(ok, f"every event re-converged within {num(limit)} s")
     return evaluate
 
 
@@ -482,21 +481,18 @@ CATALOGUE = (
         (BURST0,),
         _draw_rates("bursting-mod0", "Fig. 5.9 (ours): bursting without modification", des_window=(0.0, 9.0)),
         (Row("bursting without a modification", "parameters drift, bursting after ≈ 600 s, tracking error up to "
-             "≈ 80 rad/s (fig. 5.9)", _bursting_row("bursting-mod0")),),
-        issue="issue 4"),
+             "≈ 80 rad/s (fig. 5.9)", _bursting_row("bursting-mod0")),)),
     FigureSpec(
         "5.10", "fig5_10_dead_zone", "the same with the dead-zone modification", (BURST1,),
         _draw_rates("bursting-mod1", "Fig. 5.10 (ours): dead-zone modification", dead_zone=True,
                     des_window=(0.0, 9.0)),
         (Row("Jzz with the dead-zone at the end of the run", "≈ the true value, no drift; Jxx, Jyy stay at their "
-             "initial values (fig. 5.10)", _dead_zone_row("bursting-mod1", 10.0)),),
-        issue="issue 4"),
+             "initial values (fig. 5.10)", _dead_zone_row("bursting-mod1", 10.0)),)),
     FigureSpec(
         "5.12", "fig5_12_composite", "MRAC against composite adaptation on the same inputs and noise",
         (COMPOSITE,), _draw_composite("composite"),
         (Row("tracking error, composite over MRAC (worst axis)", "≈ 0.5 (fig. 5.12: peak error 0.4 -> 0.2 rad/s)",
-             _composite_row("composite", 0.5)),),
-        issue="issue 4"),
+             _composite_row("composite", 0.5)),)),
     FigureSpec(
         "5.14", "fig5_14_in_flight", "a whole flight: take off, calibrate each axis, hover", (HOVER,),
         _draw_in_flight("hover"),
@@ -513,7 +509,7 @@ CATALOGUE = (
              _mass_final_row("mass-hover", 1.0, from_json=True)),
          Row("kn wrong by six orders of magnitude", "the estimate drifts away, undetected (fig. 6.2, green)",
              _kn_wrong_row("mass-kn-wrong"), runs=("mass-kn-wrong",))),
-        optional_runs=(MASS_KN_WRONG,), issue="issue 3"),
+        optional_runs=(MASS_KN_WRONG,)),
     FigureSpec(
         "6.4", "fig6_4_mass_flight", "the mass estimate in a hover flight", (HOVER,), _draw_mass_flight("hover"),
         (Row("in-flight mass estimate within 1 % of truth", "≈ 2 s (sec. 6.4)",
@@ -526,14 +522,12 @@ CATALOGUE = (
         (Row("mass re-converged within 1 % of the new mass after each event",
              "not quantified (fig. 7.3: RLS with a forgetting factor follows payload changes, after Mellinger et al.)",
              _payload_row("payload", 3.0)),
-         Row("altitude excursion after each event", "not quantified", _payload_altitude_row("payload"))),
-        issue="issue 3"),
+         Row("altitude excursion after each event", "not quantified", _payload_altitude_row("payload")))),
     FigureSpec(
         "sec. 5.1", "fig_products", "the six-parameter law on a vehicle with products of inertia", (PRODUCTS,),
         _draw_rates("products", "Full inertia tensor (ours; thesis sec. 5.1, no figure)", n=6),
         (Row("all six inertia estimates (products relative to the largest diagonal)",
-             "possible in principle (sec. 5.1, 7.1.1), not shown", _products_row("products", 10.0)),),
-        issue="issue 4"),
+             "possible in principle (sec. 5.1, 7.1.1), not shown", _products_row("products", 10.0)),)),
 )
 
 

@@ -15,7 +15,7 @@ import os
 
 from harness.scenarios.run import Telemetry
 
-# NAMED_VALUE_FLOAT names of the low-rate mirror (ARCHITECTURE.md sec. 4).
+# NAMED_VALUE_FLOAT names of the low-rate mirror (docs/architecture.md sec. 4).
 MIRROR_INERTIA = ("ARC_JXX", "ARC_JYY", "ARC_JZZ")
 MIRROR_MASS = "ARC_MASS"
 

@@ -18,8 +18,8 @@ def _release_compile_memory() -> None:
 
     Without a bytecode cache (PYTHONDONTWRITEBYTECODE, a read-only install) every process compiles
     arc_mavlink.py at import: ~75 MB of AST and compiler arenas that are freed but that glibc keeps
-    mapped, so each of the three processes sits at ~105 MB instead of ~50 MB (issue 7 budget: the
-    onboard at most 80 MB).  malloc_trim returns the free heap to the system; a no-op elsewhere.
+    mapped, so each of the three processes sits at ~105 MB instead of ~50 MB (the memory
+    budget: the onboard at most 80 MB).  malloc_trim returns the free heap to the system; a no-op elsewhere.
     """
     import ctypes
     import gc
