@@ -98,7 +98,7 @@ def free_tcp_port() -> int:
 
 
 def vehicle_file(name: str) -> Path:
-    from sim.cli import resolve_vehicle
+    from sim.vehicle_file import resolve_vehicle
 
     return Path(resolve_vehicle(name)).resolve()
 
@@ -196,10 +196,12 @@ def run_headless(args, children: Children, state_dir: Path) -> int:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    from sim.vehicle_file import VehicleFileError, load_vehicle
+
     try:
-        vehicle_file(args.vehicle)
-    except SystemExit as e:
-        print(e, file=sys.stderr)
+        load_vehicle(vehicle_file(args.vehicle))  # refused here, in one line, rather than by the children
+    except VehicleFileError as e:
+        print(f"arc-demo: {e}", file=sys.stderr)
         return 2
     own_state = args.state_dir is None
     state_dir = Path(tempfile.mkdtemp(prefix="arc-demo-")) if own_state else Path(args.state_dir)

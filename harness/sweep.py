@@ -174,7 +174,7 @@ def _build(spec: dict):
     from onboard.control.batch_controller import BatchTestStandController
     from protocol.params import PARAMS, coerce
     from sim.batch_plant import BatchPlant
-    from sim.cli import resolve_vehicle
+    from sim.vehicle_file import resolve_vehicle
     from sim.vehicle_file import load_vehicle
 
     path = str(resolve_vehicle(spec["vehicle"]))

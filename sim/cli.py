@@ -12,19 +12,11 @@ import signal
 import sys
 from pathlib import Path
 
-VEHICLES_DIR = Path(__file__).resolve().parent / "vehicles"
-
-
 def resolve_vehicle(name_or_path: str) -> Path:
-    """A path, or the name of a shipped vehicle file (e.g. 'hummingbird', 'hexa')."""
-    path = Path(name_or_path)
-    if path.exists():
-        return path
-    shipped = VEHICLES_DIR / f"{name_or_path}.toml"
-    if shipped.exists():
-        return shipped
-    names = ", ".join(sorted(p.stem for p in VEHICLES_DIR.glob("*.toml")))
-    raise SystemExit(f"arc-sim: no vehicle file {name_or_path!r} (shipped vehicles: {names})")
+    """A path, or the name of a shipped vehicle file (e.g. 'hummingbird', 'hexa'); VehicleFileError if neither."""
+    from sim.vehicle_file import resolve_vehicle as resolve
+
+    return resolve(name_or_path)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -68,9 +68,14 @@ missing required value is refused with VehicleFileError naming the key, e.g.
 """
 from __future__ import annotations
 
+import atexit
 import math
+import shutil
+import tempfile
 import tomllib
 from dataclasses import dataclass, field
+from importlib import resources
+from importlib.resources.abc import Traversable
 from pathlib import Path
 
 import numpy as np
@@ -79,7 +84,9 @@ from sim.airframe import GEOMETRIES, SPINS, Rotor, allocation_matrix, build_geom
 from sim.rigid_body import (Tensor, add_tensors, inertia_problem, inertia_tensor, parallel_axis)
 from sim.sensors import DEFAULT_MAG_FIELD
 
-VEHICLES_DIR = Path(__file__).resolve().parent / "vehicles"
+# The shipped vehicle files are package data of sim (pyproject's [tool.setuptools.package-data]),
+# found through importlib.resources so that they load from an installed wheel as from a checkout.
+VEHICLES: Traversable = resources.files("sim") / "vehicles"
 
 
 class VehicleFileError(ValueError):
@@ -508,8 +515,35 @@ def load_vehicle_text(text: str, source: str = "<text>") -> VehicleConfig:
 
 
 def shipped_vehicles() -> list[str]:
-    """Names of the vehicle files shipped in sim/vehicles/ ("hummingbird", "hexa", ...)."""
-    return sorted(p.stem for p in VEHICLES_DIR.glob("*.toml"))
+    """Names of the vehicle files shipped with the package ("hummingbird", "hexa", ...)."""
+    return sorted(e.name[:-len(".toml")] for e in VEHICLES.iterdir() if e.name.endswith(".toml"))
+
+
+_extracted: Path | None = None
+
+
+def _as_path(entry: Traversable) -> Path:
+    """A file system path of a shipped file: the file itself when the package is installed as files
+    (a checkout, a wheel that pip unpacked), else a copy in a temporary directory removed at exit
+    (a zip import), because the other processes (arc-sim, arc-onboard) are given a path."""
+    global _extracted
+    if isinstance(entry, Path):
+        return entry
+    if _extracted is None:
+        _extracted = Path(tempfile.mkdtemp(prefix="arc-vehicles-"))
+        atexit.register(shutil.rmtree, _extracted, True)
+    out = _extracted / entry.name
+    if not out.exists():
+        out.write_bytes(entry.read_bytes())
+    return out
+
+
+def shipped_vehicle(name: str) -> Path:
+    """The path of a shipped vehicle file by name ("hummingbird"); VehicleFileError if there is none."""
+    entry = VEHICLES / (name if name.endswith(".toml") else f"{name}.toml")
+    if not entry.is_file():
+        raise VehicleFileError("", f"no shipped vehicle {name!r} (shipped vehicles: {', '.join(shipped_vehicles())})")
+    return _as_path(entry)
 
 
 def resolve_vehicle(name_or_path) -> Path:
@@ -517,9 +551,8 @@ def resolve_vehicle(name_or_path) -> Path:
     p = Path(name_or_path)
     if p.is_file():
         return p
-    shipped = VEHICLES_DIR / f"{p.name}.toml" if p.suffix == "" else VEHICLES_DIR / p.name
-    if len(p.parts) == 1 and shipped.is_file():
-        return shipped
+    if len(p.parts) == 1 and p.suffix in ("", ".toml") and (VEHICLES / f"{p.stem}.toml").is_file():
+        return shipped_vehicle(p.stem)
     raise VehicleFileError("", f"no vehicle file {str(name_or_path)!r} "
                                f"(shipped vehicles: {', '.join(shipped_vehicles())})")
 

@@ -9,11 +9,12 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import pytest
 
 from onboard.airframe import load_airframe
-from harness.bench.link import HUMMINGBIRD, ROOT, VehicleDriver, flood_frames, start_onboard, stop
+from harness.rigs import HUMMINGBIRD, VehicleDriver, flood_frames, start_onboard, stop
 from onboard.node.persistence import STATE_FILE, StateStore, airframe_fingerprint
 from protocol import hil_codec
 from protocol.commands import send_command
@@ -21,6 +22,8 @@ from protocol.dialect import mavlink
 from protocol.links import open_link
 from protocol.param_client import ParamClient, ParamError
 from protocol.params import ParamErrorCode, defaults, float32
+
+ROOT = Path(__file__).resolve().parents[1]  # the checkout: the flood process runs its code
 
 VEHICLE = (1, 1)
 LEARNT = {"inertia": [0.0061, 0.0057, 0.0091], "mass": 0.305, "mass_variance": 1e-6,

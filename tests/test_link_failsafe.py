@@ -8,7 +8,7 @@ import math
 import pytest
 
 from onboard.airframe import load_airframe
-from harness.bench.link import HUMMINGBIRD, OnboardRig, VehicleDriver, start_onboard, stop
+from harness.rigs import HUMMINGBIRD, OnboardRig, VehicleDriver, start_onboard, stop
 from onboard.core import OnboardCore
 from onboard.modes.failsafe import GcsLinkMonitor, VehicleLinkFailsafe, hover_controls
 from onboard.modes.flight_modes import MODE_NUMBER

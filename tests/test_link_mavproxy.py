@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from harness.bench.link import OnboardRig
+from harness.rigs import OnboardRig
 from onboard.node.persistence import STATE_FILE
 from protocol.dialect.install import install, installed
 from protocol.dialect.regenerate import COMMITTED

@@ -12,7 +12,7 @@ import time
 import pytest
 
 from onboard.airframe import load_airframe
-from harness.bench.link import HUMMINGBIRD, OnboardRig, free_port, run_cli, start_sim, stop
+from harness.rigs import HUMMINGBIRD, OnboardRig, free_port, run_cli, start_sim, stop
 from onboard.node.process import NodeConfig, OnboardNode
 from onboard.node.persistence import STATE_FILE, TEMP_PREFIX, StateStore, airframe_fingerprint, check_state
 from protocol.dialect import mavlink

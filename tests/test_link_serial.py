@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from harness.bench.link import OnboardRig, PtyRadio
+from harness.rigs import OnboardRig, PtyRadio
 from onboard.node.links import GcsLink
 from protocol.commands import send_command
 from protocol.dialect import mavlink

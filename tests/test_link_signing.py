@@ -4,7 +4,7 @@ import socket
 
 import pytest
 
-from harness.bench.link import OnboardRig, PtyRadio
+from harness.rigs import OnboardRig, PtyRadio
 from protocol.commands import CommandTimeout, send_command
 from protocol.dialect import mavlink
 from protocol.links import open_link

@@ -9,7 +9,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from onboard.airframe import load_airframe
-from harness.bench.link import HUMMINGBIRD
+from harness.rigs import HUMMINGBIRD
 from onboard.modes.flight_modes import MODE_NUMBER
 from onboard.node.links import GcsLink
 from onboard.node.process import NodeConfig, OnboardNode

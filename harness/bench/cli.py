@@ -1,4 +1,4 @@
-"""arc-bench: the issue 7 figures in one command (hot paths, lockstep, batch, memory), with the machine named.
+"""arc-bench: the performance figures in one command (hot paths, lockstep, batch, memory), with the machine named.
 
     arc-bench [--json] [--quick] [--repeat N] [--only KEY[,KEY...]] [--soak SECONDS]
 
@@ -8,7 +8,7 @@ Keys of the JSON object (times in microseconds, medians and 99th percentiles):
   onboard_step_us            OnboardCore.on_sensor alone, armed in hover, MRAC adapting and mass RLS
                              learning (harness.bench.hot.measure_step): controller, adaptation, mass
                              RLS, allocation, motor gains for one sample, no I/O
-  onboard_step_composite_us  the same with composite adaptation (ARC_CTRL = 2), or null with a reason
+  onboard_step_composite_us  the same with composite adaptation (ARC_CTRL = 2)
   onboard_cycle_us           HIL_SENSOR frame read and decoded, the step, HIL_ACTUATOR_CONTROLS encoded
   sim_step_us                Vehicle.step (motors, RK4, battery) + Vehicle.sensors at 1 kHz (harness.bench.sim)
   sim_server_step_us         the simulator's whole step without the socket (frames in and out)
@@ -23,8 +23,8 @@ Keys of the JSON object (times in microseconds, medians and 99th percentiles):
   onboard_rss_mb             resident memory of the onboard process during the 1 kHz lockstep run
                              (steady state; rss_detail has the start-up peak)
   sim_rss_mb                 the same for the simulator process
-  gcs_rss_mb                 from harness.bench.gcs (null until there is one)
-  flood_latency              harness.bench.link.measure_flood_latency(), or null
+  gcs_rss_mb                 the same for the ground-station process (harness.bench.gcs)
+  flood_latency              harness.bench.link.measure_flood_latency(), or null with a note if it failed
   soak                       with --soak S: RSS after the first simulated minute and at the end of an
                              S-second lockstep run (both processes), growth, pass (< 5 MB)
 
@@ -36,20 +36,17 @@ printed with them, and lockstep runs can be repeated (best and median are both g
 from __future__ import annotations
 
 import argparse
-import importlib
-import importlib.util
 import json
 import os
 import platform
 import statistics
 import sys
-import time
 
 KEYS = ("machine", "onboard_step_us", "onboard_step_composite_us", "onboard_cycle_us", "sim_step_us",
         "sim_server_step_us", "lockstep_rtf_1khz", "lockstep_rtf_250hz", "gcs_ingest_msgs_per_s",
         "batch_vehicle_steps_per_s", "onboard_rss_mb", "sim_rss_mb", "gcs_rss_mb", "flood_latency")
 
-TARGETS = {  # issue 7, "Must show"
+TARGETS = {  # the performance targets: each figure is printed with "ok" or the target it misses
     "onboard_step_us": ("<=", 15.0), "onboard_step_composite_us": ("<=", 40.0), "onboard_cycle_us": ("<=", 60.0),
     "sim_step_us": ("<=", 25.0), "lockstep_rtf_1khz": (">=", 10.0), "lockstep_rtf_250hz": (">=", 30.0),
     "batch_vehicle_steps_per_s": (">=", 2e6), "onboard_rss_mb": ("<=", 80.0),
@@ -83,30 +80,13 @@ def _compact(stats: dict) -> dict:
     return {k: stats[k] for k in ("median", "p99") if k in stats}
 
 
-def _optional(module: str, function: str):
-    """``module.function`` if both exist, else None (for measurements other engineers own)."""
-    if importlib.util.find_spec(module.rsplit(".", 1)[0]) is None:
-        return None
-    try:
-        mod = importlib.import_module(module)
-    except ImportError:
-        return None
-    return getattr(mod, function, None)
-
-
 def measure_onboard(quick: bool) -> dict:
     from harness.bench import hot as bench_hot
 
     n = 3000 if quick else 30000
     out = {"onboard_step_us": _compact(bench_hot.measure_step(n)),
            "onboard_cycle_us": _compact(bench_hot.measure_cycle(n))}
-    import onboard.core
-
-    if "CompositeMRAC" not in vars(onboard.core):
-        out["onboard_step_composite_us"] = None
-        out["onboard_step_composite_note"] = "composite adaptation (ARC_CTRL = 2) is not in the control cycle yet"
-    else:
-        out["onboard_step_composite_us"] = _compact(bench_hot.measure_step(n, params={"ARC_CTRL": 2}))
+    out["onboard_step_composite_us"] = _compact(bench_hot.measure_step(n, params={"ARC_CTRL": 2}))
     return out
 
 
@@ -180,9 +160,6 @@ def measure_gcs(quick: bool) -> dict:
     """harness.bench.gcs.measure_ingest in a process of its own, so its RSS is the ground station's."""
     import subprocess
 
-    if _optional("harness.bench.gcs", "measure_ingest") is None:
-        return {"gcs_ingest_msgs_per_s": None, "gcs_rss_mb": None,
-                "gcs_note": "harness.bench.gcs.measure_ingest does not exist yet"}
     done = subprocess.run([sys.executable, "-c", _GCS_CHILD, "1.0" if quick else "5.0"], capture_output=True,
                           text=True, timeout=300)
     if done.returncode != 0:
@@ -193,13 +170,13 @@ def measure_gcs(quick: bool) -> dict:
 
 
 def measure_flood(quick: bool) -> dict:
-    flood = _optional("harness.bench.link", "measure_flood_latency")
-    if flood is None:
-        return {"flood_latency": None, "flood_note": "harness.bench.link.measure_flood_latency does not exist yet"}
+    from harness.bench.link import measure_flood_latency
+
     try:
-        return {"flood_latency": flood(steps=500, warmup_steps=200) if quick else flood()}
-    except Exception as exc:  # another engineer's measurement: report, do not stop the benchmark
-        return {"flood_latency": None, "flood_note": f"measure_flood_latency failed: {exc!r}"}
+        return {"flood_latency": measure_flood_latency(steps=500, warmup_steps=200) if quick
+                else measure_flood_latency()}
+    except (OSError, RuntimeError, TimeoutError, ConnectionError) as exc:  # a process or socket failed:
+        return {"flood_latency": None, "flood_note": f"measure_flood_latency failed: {exc!r}"}  # report, go on
 
 
 def run(quick: bool = False, repeat: int = 3, only=None, soak: float | None = None, progress: bool = False) -> dict:
@@ -287,7 +264,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3, help="lockstep runs per rate (best and median reported)")
     ap.add_argument("--only", default=None, help="comma-separated groups: onboard, sim, lockstep, batch, gcs, flood")
     ap.add_argument("--soak", type=float, default=None, metavar="SECONDS",
-                    help="also run a lockstep soak of this many simulated seconds (3600 for the issue's hour)")
+                    help="also run a lockstep soak of this many simulated seconds (3600: an hour)")
     args = ap.parse_args(argv)
     only = set(args.only.split(",")) if args.only else None
     out = run(quick=args.quick, repeat=max(1, args.repeat), only=only, soak=args.soak, progress=not args.json)

@@ -33,11 +33,11 @@ from onboard.airframe import load_airframe
 from onboard.core import OnboardCore
 from protocol import hil_codec
 from protocol.params import PARAMS
-from sim.vehicle_file import VEHICLES_DIR
+from sim.vehicle_file import shipped_vehicle
 
 G = 9.80665
 RAD_S_TO_RPM = 60.0 / (2.0 * math.pi)
-DEFAULT_AIRFRAME = VEHICLES_DIR / "hummingbird.toml"
+DEFAULT_AIRFRAME = shipped_vehicle("hummingbird")
 
 
 class SyntheticVehicle:

@@ -30,7 +30,7 @@ import time
 
 from protocol import hil_codec
 from harness.affinity import least_busy_cpu, pin_processes
-from sim.cli import resolve_vehicle
+from sim.vehicle_file import resolve_vehicle
 from harness.scenarios.run import free_port, onboard_command, sim_command, stop_processes
 from harness.scenarios.definitions import SCENARIOS
 

@@ -17,7 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from sim.cli import resolve_vehicle
+from sim.vehicle_file import resolve_vehicle
 from harness.scenarios.definitions import SCENARIOS, Scenario, inertia_summary, mass_summary
 from sim.vehicle_file import load_vehicle
 
