@@ -460,6 +460,13 @@ def main(argv=None) -> int:
     except (OSError, ValueError, tomllib.TOMLDecodeError, TypeError) as exc:
         print(f"arc-sweep: {args.config}: {exc}", file=sys.stderr)
         return 2
+    from sim.vehicle_file import VehicleFileError, load_vehicle
+
+    try:  # the vehicle is refused here, not in every chunk's worker
+        load_vehicle(cfg.vehicle)
+    except VehicleFileError as exc:
+        print(f"arc-sweep: {args.config}: sweep.vehicle: {exc}", file=sys.stderr)
+        return 2
     try:
         summary = sweep(cfg, Path(args.out), jobs=max(1, args.jobs), dask=args.dask, quiet=args.quiet)
     except ImportError as exc:

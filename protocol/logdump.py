@@ -23,6 +23,9 @@ def main(argv: list[str] | None = None) -> int:
     import pymavlink
 
     script = Path(pymavlink.__file__).resolve().parent / "tools" / "mavlogdump.py"
+    if args and not args[-1].startswith("-") and not Path(args[-1]).exists():  # the log is the last argument
+        print(f"arc-logdump: no such log file: {args[-1]}", file=sys.stderr)
+        return 2
     if "--dialect" not in args:
         args = ["--dialect", DIALECT_NAME, *args]
     old_argv = sys.argv
@@ -31,6 +34,9 @@ def main(argv: list[str] | None = None) -> int:
         runpy.run_path(str(script), run_name="__main__")
     except SystemExit as exc:
         return int(exc.code or 0) if not isinstance(exc.code, str) else 1
+    except OSError as exc:  # an unreadable log (pyserial's SerialException is one too: mavutil opens by name)
+        print(f"arc-logdump: cannot read {args[-1]}: {exc}", file=sys.stderr)
+        return 2
     finally:
         sys.argv = old_argv
     return 0

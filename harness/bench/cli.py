@@ -42,6 +42,7 @@ import platform
 import statistics
 import sys
 
+GROUPS = ("onboard", "sim", "lockstep", "batch", "gcs", "flood")  # what --only can name
 KEYS = ("machine", "onboard_step_us", "onboard_step_composite_us", "onboard_cycle_us", "sim_step_us",
         "sim_server_step_us", "lockstep_rtf_1khz", "lockstep_rtf_250hz", "gcs_ingest_msgs_per_s",
         "batch_vehicle_steps_per_s", "onboard_rss_mb", "sim_rss_mb", "gcs_rss_mb", "flood_latency")
@@ -262,11 +263,15 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--quick", action="store_true", help="few samples and short runs (what the tests use)")
     ap.add_argument("--repeat", type=int, default=3, help="lockstep runs per rate (best and median reported)")
-    ap.add_argument("--only", default=None, help="comma-separated groups: onboard, sim, lockstep, batch, gcs, flood")
+    ap.add_argument("--only", default=None, help="comma-separated groups: " + ", ".join(GROUPS))
     ap.add_argument("--soak", type=float, default=None, metavar="SECONDS",
                     help="also run a lockstep soak of this many simulated seconds (3600: an hour)")
     args = ap.parse_args(argv)
     only = set(args.only.split(",")) if args.only else None
+    if only and not only <= set(GROUPS):
+        ap.error(f"--only: unknown group(s) {', '.join(sorted(only - set(GROUPS)))} (groups: {', '.join(GROUPS)})")
+    if args.repeat < 1 or (args.soak is not None and not args.soak > 0):
+        ap.error("--repeat must be >= 1 and --soak > 0 s")
     out = run(quick=args.quick, repeat=max(1, args.repeat), only=only, soak=args.soak, progress=not args.json)
     if args.json:
         print(json.dumps(out))

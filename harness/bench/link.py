@@ -278,13 +278,15 @@ def measure_link_bandwidth(seconds: float = 4.0, kinds=("udp", "tcp", "serial"),
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m harness.bench.link", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="arc-bench-link", description=__doc__.splitlines()[0])
     ap.add_argument("what", choices=["flood", "cost", "bandwidth", "all", "_flood"])
     ap.add_argument("rest", nargs="*")
     ap.add_argument("--signed", action="store_true", help="bandwidth with a signed GCS link")
     ap.add_argument("--pin", action="store_true", help="flood: pin the onboard to CPU 1, the rest to CPU 0")
     args = ap.parse_args(argv)
     if args.what == "_flood":  # internal: the flooding process
+        if len(args.rest) != 4:
+            ap.error("_flood takes PORT RATE SECONDS SEED")
         port, rate, seconds, seed = args.rest
         import signal
 
@@ -293,6 +295,8 @@ def main(argv=None) -> int:
         flood("127.0.0.1", int(port), float(rate), float(seconds), int(seed), stats)
         print(json.dumps(stats))
         return 0
+    if args.rest:
+        ap.error(f"unexpected arguments: {' '.join(args.rest)}")
     out = {}
     if args.what in ("flood", "all"):
         out["flood_latency"] = measure_flood_latency(pin=args.pin)

@@ -49,10 +49,17 @@ def main(argv=None) -> int:
         print(f"arc-scenario: unknown parameter(s): {', '.join(unknown)}", file=sys.stderr)
         return 2
     from harness.scenarios.run import run_scenario
+    from sim.vehicle_file import VehicleFileError, load_vehicle
+
+    try:  # a vehicle file is refused here, before any process starts
+        load_vehicle(args.vehicle or SCENARIOS[args.name].vehicle)
+    except VehicleFileError as exc:
+        print(f"arc-scenario: {exc}", file=sys.stderr)
+        return 2
     try:
         result = run_scenario(args.name, vehicle=args.vehicle, params=dict(args.param), seed=args.seed,
                               duration=args.duration, keep_dir=args.keep)
-    except (RuntimeError, TimeoutError, OSError, SystemExit) as exc:
+    except (RuntimeError, TimeoutError, OSError, ValueError) as exc:  # a process failed or a run went wrong
         print(f"arc-scenario: {exc}", file=sys.stderr)
         return 1
     public = {k: v for k, v in result.items() if not k.startswith("_")}
