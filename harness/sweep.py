@@ -174,7 +174,7 @@ def _build(spec: dict):
     from onboard.control.batch_controller import BatchTestStandController
     from protocol.params import PARAMS, coerce
     from sim.batch_plant import BatchPlant
-    from sim.cli import resolve_vehicle
+    from sim.vehicle_file import resolve_vehicle
     from sim.vehicle_file import load_vehicle
 
     path = str(resolve_vehicle(spec["vehicle"]))
@@ -459,6 +459,13 @@ def main(argv=None) -> int:
         cfg = SweepConfig.from_toml(Path(args.config).read_text())
     except (OSError, ValueError, tomllib.TOMLDecodeError, TypeError) as exc:
         print(f"arc-sweep: {args.config}: {exc}", file=sys.stderr)
+        return 2
+    from sim.vehicle_file import VehicleFileError, load_vehicle
+
+    try:  # the vehicle is refused here, not in every chunk's worker
+        load_vehicle(cfg.vehicle)
+    except VehicleFileError as exc:
+        print(f"arc-sweep: {args.config}: sweep.vehicle: {exc}", file=sys.stderr)
         return 2
     try:
         summary = sweep(cfg, Path(args.out), jobs=max(1, args.jobs), dask=args.dask, quiet=args.quiet)
