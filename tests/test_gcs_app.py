@@ -8,6 +8,7 @@ from groundstation.app import ArcGcsApp, StationEvent
 from groundstation.commands import ACTIONS, CommandEvent
 from groundstation.replay import replayed_station, synthetic_flight
 from groundstation.screens import ChoiceScreen, ConfirmScreen, HelpScreen, ParamEditScreen, PathScreen
+from groundstation.tabs import TAB_CLASSES
 from protocol.dialect import mavlink
 from protocol.params import PARAMS
 
@@ -73,7 +74,7 @@ def test_help_screen_lists_every_key():
             shown = "\n".join(f"{keys} {desc}" for _, rows in app.screen.groups for keys, desc in rows)
             for act in ACTIONS:
                 assert f"{act.key} {act.title}" in shown
-            for b in (*ArcGcsApp.GLOBAL_BINDINGS, *ArcGcsApp.PARAM_BINDINGS):
+            for b in (*ArcGcsApp.BINDINGS, *(b for tab in TAB_CLASSES for b in tab.BINDINGS)):
                 key = b.key_display or b.key
                 assert key in shown, key
             await pilot.press("escape")
@@ -202,6 +203,33 @@ def test_filter_narrows_the_parameter_table():
             names = [str(table.get_row_at(i)[0]) for i in range(table.row_count)]
             assert names and all("MASS" in n for n in names)
             assert len(names) == sum("MASS" in p.name for p in PARAMS)
+
+    run(go())
+
+
+def test_parameter_keys_act_on_their_tab_and_the_palette_offers_them_on_every_tab():
+    async def go():
+        app, station = make_app()
+        async with app.run_test(size=(80, 24)) as pilot:
+            await pilot.pause(0.2)
+            # GIVEN the overview tab: R (revert all) is a key of the parameters tab only
+            await pilot.press("R")
+            await pilot.pause(0.1)
+            assert len(app.screen_stack) == 1
+            # THEN the palette still offers the parameter commands, and they act from here
+            commands = {c.title: c.callback for c in app.get_system_commands(app.screen)}
+            assert {"Show Params", "Fetch parameters", "Save parameters", "Load parameters",
+                    "Revert parameters to defaults"} <= set(commands)
+            assert await until(pilot, lambda: sent(station, "PARAM_REQUEST_LIST"))
+            before = len(sent(station, "PARAM_REQUEST_LIST"))
+            commands["Fetch parameters"]()
+            assert await until(pilot, lambda: len(sent(station, "PARAM_REQUEST_LIST")) > before)
+            # WHEN the parameters tab is shown THEN R asks before reverting
+            await pilot.press("3")
+            await pilot.pause(0.1)
+            await pilot.press("R")
+            await pilot.pause(0.1)
+            assert isinstance(app.screen, ConfirmScreen)
 
     run(go())
 

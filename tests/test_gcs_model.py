@@ -200,8 +200,10 @@ def test_summary_before_any_vehicle_has_every_key():
 
 def test_model_session_and_cli_do_not_import_textual():
     # The state model and the headless client are reachable without the TUI (harlequin's contract).
-    code = ("import sys, groundstation.model, groundstation.session, groundstation.views, groundstation.cli, "
-            "groundstation.replay, groundstation.demo; assert 'textual' not in sys.modules, 'textual imported'")
+    code = ("import sys, groundstation.model, groundstation.vehicle, groundstation.link_stats, "
+            "groundstation.series, groundstation.params, groundstation.commands, groundstation.session, "
+            "groundstation.views, groundstation.cli, groundstation.replay, groundstation.demo; "
+            "assert 'textual' not in sys.modules, 'textual imported'")
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
