@@ -17,6 +17,10 @@ True)`` test stand of the thesis's cases I-III is what the gain studies use), th
 not act on the dynamics), payload events and the propeller gyroscopic term.  Noise comes from a
 seeded numpy generator (``Vehicle`` uses ``random.Random``: a noisy batch is statistically, not
 sample-for-sample, the scalar run), drawn in blocks so a run is deterministic for a seed.
+Nor the vehicle file's optional effects: a file with an enabled ``[aero]`` table, a motor dead
+time, per-motor time constants or gains (lists or a spread), a gyro low-pass or delay, or a
+centre-of-mass offset is refused with ValueError naming them (``unsupported_effects``); the ESC
+telemetry rate does not concern the plant.
 
 Never imports ``onboard`` (the plant stays independent of the model the controller holds).
 """
@@ -35,6 +39,27 @@ __all__ = ["BatchPlant"]
 _NOISE_BLOCK = 256  # gyro noise is drawn for this many steps at a time
 _YZX = [1, 2, 0]    # row permutations for the cross product w x h
 _ZXY = [2, 0, 1]
+
+
+def unsupported_effects(config: VehicleConfig) -> list[str]:
+    """The vehicle-file keys of ``config`` whose effects the batch plant does not model."""
+    out = []
+    if config.aero_on:
+        out.append("[aero]")
+    mc, sc = config.motors, config.sensors
+    if mc.dead_time > 0.0:
+        out.append("motors.dead_time")
+    if mc.time_constants is not None:
+        out.append("motors.time_constants" if mc.time_constant_spread == 0.0 else "motors.time_constant_spread")
+    if mc.gains is not None:
+        out.append("motors.gains" if mc.gain_spread == 0.0 else "motors.gain_spread")
+    if sc.gyro_lowpass_hz > 0.0:
+        out.append("sensors.gyro_lowpass_hz")
+    if sc.gyro_delay > 0.0:
+        out.append("sensors.gyro_delay")
+    if any(config.com):
+        out.append("vehicle.com")
+    return out
 
 
 def _per_vehicle(value, n: int, default, name: str) -> np.ndarray:
@@ -66,6 +91,10 @@ class BatchPlant:
             raise NotImplementedError("the batch plant integrates rotational dynamics only (the test stand)")
         if not isinstance(config, VehicleConfig):
             config = load_vehicle(config)
+        unsupported = unsupported_effects(config)
+        if unsupported:
+            raise ValueError(f"the batch plant does not model {', '.join(unsupported)} "
+                             f"(vehicle {config.name!r}): run such vehicles with sim.vehicle.Vehicle")
         if not (dt > 0.0 and math.isfinite(dt)):
             raise ValueError(f"dt must be > 0 s and finite, got {dt!r}")
         self.config = config

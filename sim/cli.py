@@ -42,7 +42,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--gyro-quantization", type=float, default=None, help="override gyro quantisation step, rad/s")
     ap.add_argument("--accel-noise", type=float, default=None, help="override accelerometer noise, m/s^2 1-sigma")
     ap.add_argument("--state-hz", type=float, default=250.0, help="HIL_STATE_QUATERNION rate (default 250)")
-    ap.add_argument("--esc-hz", type=float, default=250.0, help="ESC_STATUS rate (default 250)")
+    ap.add_argument("--esc-hz", type=float, default=None,
+                    help="ESC_STATUS rate, 0 = none (default: the vehicle file's sensors.esc_rate_hz, 250 unless set)")
     ap.add_argument("--truth-log", default=None, help="write the true state as JSON lines here (50 Hz)")
     return ap
 

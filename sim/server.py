@@ -144,17 +144,22 @@ class SimServer:
     """Runs a ``sim.vehicle.Vehicle`` against one PX4-protocol autopilot.
 
     rate_hz: physics and HIL_SENSOR rate.  state_hz, esc_hz, battery_hz: rates of
-    HIL_STATE_QUATERNION, ESC_STATUS and BATTERY_STATUS (rounded to whole physics steps).
+    HIL_STATE_QUATERNION, ESC_STATUS and BATTERY_STATUS (rounded to whole physics steps; 0 = never).
+    esc_hz None: the vehicle file's sensors.esc_rate_hz (250 Hz unless the file says otherwise).
     """
 
     def __init__(self, vehicle, link: str = "tcpin:127.0.0.1:4560", *, rate_hz: float = 1000.0,
-                 lockstep: bool = True, state_hz: float = 250.0, esc_hz: float = 250.0,
+                 lockstep: bool = True, state_hz: float = 250.0, esc_hz: float | None = None,
                  battery_hz: float = 10.0, duration: float | None = None, truth_log: str | None = None,
                  truth_hz: float = 50.0, log=None):
         if not 50.0 <= rate_hz <= 4000.0:
             raise ValueError(f"sensor rate must be within 50..4000 Hz, got {rate_hz}")
         self.vehicle = vehicle
         self.link = link
+        if esc_hz is None:
+            sensors = getattr(getattr(vehicle, "config", None), "sensors", None)
+            esc_hz = getattr(sensors, "esc_rate_hz", 250.0)
+        self.esc_hz = float(esc_hz)
         self.dt = 1.0 / rate_hz
         self.dt_us = int(round(1e6 / rate_hz))
         self.lockstep = lockstep

@@ -14,18 +14,28 @@ centre of mass and inertia change at that instant (thesis fig. 7.2/7.3); velocit
 kept.
 
 Positions are those of the current centre of mass. Rotor and payload positions in the vehicle file
-are relative to the reference point, the empty vehicle's centre of mass.
+are relative to the reference point; the empty vehicle's centre of mass is at `vehicle.com` from it
+(default: at the reference point), its inertia given about the CoM.
+
+Optional effects (all off unless the vehicle file asks; off, the step is the plain one, bit for bit):
+rotor and body aerodynamics ([aero], sim/aero.py: loads from the state at the start of the step and
+the rotor speeds' mean over it, added to the rotor loads in (3)); per-motor lag and gain and a dead
+time (sim/motors.py); a gyro low-pass and delay (after (3): the true rates go through an exact
+first-order low-pass, alpha = 1 - exp(-2 pi f_c dt), then a delay line of whole steps; `sensors()`
+adds bias, noise and quantisation to that, so the noise is what the driver outputs).
 
 This is the truth: it never imports onboard/.
 """
 from __future__ import annotations
 
 import math
+from collections import deque
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
+from sim.aero import Aero
 from sim.airframe import allocation_matrix
 from sim.battery import Battery
 from sim.motors import Motors
@@ -85,18 +95,27 @@ class Vehicle:
         self.n_rotors = len(af.rotors)
         self.max_speed = af.max_speed
 
-        self._mass = MassComposition(config.mass, config.inertia_tensor())
+        self._mass = MassComposition(config.mass, config.inertia_tensor(), config.com)
         self._events = list(config.payload)
         props = self._mass.properties()
         self.body = RigidBody(props.mass, props.inertia, position=position, velocity=velocity,
                               quaternion=quaternion, rates=rates,
                               rotational_only=self.rotational_only)
+        mc = config.motors
         self.motors = Motors(af.rotors, kn=af.kn, km=af.km,
-                             time_constant=config.motors.time_constant, gain=config.motors.gain,
+                             time_constant=mc.time_constant, gain=mc.gain,
                              min_speed=af.min_speed, max_speed=af.max_speed,
                              dynamics=self.motor_dynamics, rotor_inertia=af.rotor_inertia,
-                             gyro=self.propeller_gyro, com=props.com)
+                             gyro=self.propeller_gyro, com=props.com, time_constants=mc.time_constants,
+                             gains=mc.gains, dead_time=mc.dead_time)
         self.com = props.com
+        ac = config.aero
+        self.aero = None
+        if ac is not None and ac.enabled:
+            self.aero = Aero(af.rotors, rotor_drag=ac.rotor_drag, inflow_thrust=ac.inflow_thrust,
+                             flapping=ac.flapping, rotor_radius=ac.rotor_radius, kn=af.kn,
+                             body_drag_linear=ac.body_drag_linear, body_drag_quadratic=ac.body_drag_quadratic,
+                             wind=ac.wind, com=props.com)
         sc = config.sensors
         self._sensors = Sensors(seed=seed, gyro_noise=sc.gyro_noise if gyro_noise is None else gyro_noise,
                                 gyro_bias=sc.gyro_bias,
@@ -112,6 +131,16 @@ class Vehicle:
         self.time_us = 0
         self._dt = None
         self._dt_us = 0
+        # gyro driver: first-order low-pass (0 = off) and a delay of whole steps
+        self._gyro_lp_hz = float(sc.gyro_lowpass_hz)
+        self._gyro_delay = float(sc.gyro_delay)
+        self._gyro_chain = self._gyro_lp_hz > 0.0 or self._gyro_delay > 0.0
+        self._gyro_alpha = 1.0
+        self._gyro_lp = (self.body.wx, self.body.wy, self.body.wz)
+        self._gyro_line = deque([self._gyro_lp], maxlen=1)
+        self._gyro_out = self._gyro_lp
+        # the plain step unless an effect needs more
+        self._plain = self.aero is None and not self._gyro_chain
         self._apply_due_events()
         if hovering:
             n_h = self.hover_speeds()
@@ -146,13 +175,47 @@ class Vehicle:
                 raise ValueError(f"dt must be > 0 s and finite, got {dt!r}")
             self._dt = dt
             self._dt_us = int(round(dt * 1e6))
+            self._set_gyro_chain(dt)
         m = self.motors
-        m.step(cmd, dt)
-        self.body.step(0.0, 0.0, -m.thrust, m.L, m.M, m.N, dt, m.hz)
+        if self._plain:
+            m.step(cmd, dt)
+            self.body.step(0.0, 0.0, -m.thrust, m.L, m.M, m.N, dt, m.hz)
+        else:
+            self._step_with_effects(cmd, dt)
         self.battery.step(m.rotor_thrusts(), dt)
         self.time_us += self._dt_us
         if self._events and self._events[0].time_us <= self.time_us:
             self._apply_due_events()
+
+    def _step_with_effects(self, cmd, dt: float) -> None:
+        """Steps (2)-(3) with the aerodynamic loads and the gyro chain (module docstring)."""
+        m, b = self.motors, self.body
+        old = m.speeds
+        m.step(cmd, dt)
+        if self.aero is not None:
+            fx, fy, fz, tx, ty, tz = self.aero.loads(b, old, m.speeds)
+            b.step(fx, fy, fz - m.thrust, m.L + tx, m.M + ty, m.N + tz, dt, m.hz)
+        else:
+            b.step(0.0, 0.0, -m.thrust, m.L, m.M, m.N, dt, m.hz)
+        if self._gyro_chain:
+            a = self._gyro_alpha
+            lx, ly, lz = self._gyro_lp
+            lp = (lx + (b.wx - lx) * a, ly + (b.wy - ly) * a, lz + (b.wz - lz) * a)
+            self._gyro_lp = lp
+            line = self._gyro_line
+            line.append(lp)
+            self._gyro_out = line[0]
+
+    def _set_gyro_chain(self, dt: float) -> None:
+        if not self._gyro_chain:
+            return
+        f = self._gyro_lp_hz
+        self._gyro_alpha = -math.expm1(-2.0 * math.pi * f * dt) if f > 0.0 else 1.0
+        size = int(round(self._gyro_delay / dt)) + 1
+        if size != self._gyro_line.maxlen:
+            items = list(self._gyro_line)[-size:]
+            self._gyro_line = deque([items[0]] * (size - len(items)) + items, maxlen=size)
+            self._gyro_out = self._gyro_line[0]
 
     def _apply_due_events(self) -> None:
         changed = False
@@ -166,13 +229,16 @@ class Vehicle:
         self.body.set_mass_properties(props.mass, props.inertia)
         self.body.shift_reference(props.com[0] - old[0], props.com[1] - old[1], props.com[2] - old[2])
         self.motors.set_com(props.com)
+        if self.aero is not None:
+            self.aero.set_com(props.com)
         self.com = props.com
 
     # -- sensors -----------------------------------------------------------------------------------
     def sensors(self) -> SensorSample:
         """One sample of every sensor (gyro, accel, mag, baro) at the current time; draws noise."""
         b = self.body
-        return self._sensors.sample(self.time_us, (b.qw, b.qx, b.qy, b.qz), (b.wx, b.wy, b.wz),
+        rates = self._gyro_out if self._gyro_chain else (b.wx, b.wy, b.wz)
+        return self._sensors.sample(self.time_us, (b.qw, b.qx, b.qy, b.qz), rates,
                                     (b.ax, b.ay, b.az), b.pz)
 
     # -- state -------------------------------------------------------------------------------------
@@ -243,6 +309,14 @@ class Vehicle:
         (kg m^2), inertia_tensor, com (m, body FRD from the reference point), kn, km, gain,
         time_constant, max_speed, time_us."""
         af = self.config.airframe
+        extra = {}
+        mc = self.config.motors
+        if self.motor_dynamics and mc.time_constants is not None:
+            extra["time_constants"] = list(mc.time_constants)
+        if self.motor_dynamics and mc.gains is not None:
+            extra["gains"] = list(mc.gains)
+        if mc.dead_time > 0.0:
+            extra["dead_time"] = mc.dead_time
         return {
             "time_us": self.time_us,
             "mass": self.body.mass,
@@ -255,7 +329,7 @@ class Vehicle:
             "time_constant": self.config.motors.time_constant if self.motor_dynamics else 0.0,
             "max_speed": af.max_speed,
             "min_speed": af.min_speed,
-        }
+        } | extra
 
     def allocation_matrix(self) -> np.ndarray:
         """The true 4 x N allocation (L, M, N, T) = A n^2 about the current CoM (for tests)."""
@@ -273,5 +347,5 @@ class Vehicle:
 
     def hover_controls(self) -> list[float]:
         """The normalised commands (HIL_ACTUATOR_CONTROLS convention) that hover the true vehicle."""
-        k = self.config.motors.gain if self.motor_dynamics else 1.0
-        return [min(1.0, max(0.0, n / k / self.max_speed)) for n in self.hover_speeds()]
+        gains = self.motors.gains if self.motor_dynamics else [1.0] * self.n_rotors
+        return [min(1.0, max(0.0, n / k / self.max_speed)) for n, k in zip(self.hover_speeds(), gains)]

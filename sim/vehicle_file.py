@@ -12,10 +12,22 @@ has the default shown. Units SI, body frame FRD (x forward, y right, z down), wo
                      tensor J = [[Jxx, Jxy, Jxz], [Jxy, Jyy, Jyz], [Jxz, Jyz, Jzz]] (thesis eq. 5.2,
                      order of eq. 5.3), not negated products; J must be positive definite and its
                      principal moments must satisfy the triangle inequality
+    com              [3] m body FRD, each within +-1 m, default [0, 0, 0]: the centre of mass
+                     relative to the reference point the rotor (and payload) positions are given
+                     in; `inertia` is about the CoM. The rotors' torques are taken about the CoM
+                     (the onboard, which reads only [airframe], sees the rotors displaced); the
+                     rotors must be able to hover the vehicle level (no negative thrust)
 
     [motors]         (sec. 3.4: n_dot = (gain n_cmd - n) / time_constant)
     time_constant*   s, 0 < T <= 10
     gain*            -, 0 < K <= 2
+    dead_time        s, 0 .. 1, transport delay of the command before the lag   default 0
+    time_constants   [one per rotor] s, each 0 < T <= 10: per-motor T (replaces time_constant)
+    gains            [one per rotor], each 0 < K <= 2: per-motor K (replaces gain)
+    time_constant_spread  -, 0 .. 0.9: T_i = T (1 + s u_i), u_i uniform in [-1, 1]   default 0
+    gain_spread      -, 0 .. 0.9: K_i = K (1 + s u_i), likewise                      default 0
+    spread_seed      int >= 0, seed of the u_i (random.Random(seed): all T draws, then all K)  default 0
+    (a per-motor list and the spread of the same quantity are exclusive)
 
     [sensors]        (optional table)
     gyro_noise       rad/s, >= 0, 1-sigma white noise per sample         default 0
@@ -27,6 +39,9 @@ has the default shown. Units SI, body frame FRD (x forward, y right, z down), wo
     mag_field        [3] gauss NED, |B| <= 10, earth field                default Zurich (0.216, 0.008, 0.424)
     baro_noise       m, >= 0, 1-sigma of pressure altitude per sample     default 0
     home_altitude    m AMSL of z = 0, -500 .. 10000                       default 0
+    esc_rate_hz      Hz, 0 .. 4000, ESC_STATUS rate (0 = no ESC telemetry)  default 250
+    gyro_lowpass_hz  Hz, >= 0, first-order low-pass of the gyro before the noise (0 = off)  default 0
+    gyro_delay       s, 0 .. 0.1, gyro delay, rounded to whole physics steps            default 0
 
     [battery]        (optional table; see sim/battery.py)
     cells            int, 1 .. 24, LiPo cells in series                   default 3
@@ -53,6 +68,18 @@ has the default shown. Units SI, body frame FRD (x forward, y right, z down), wo
     Exactly one of `geometry` (+ `arm_length`) or the rotor tables must be given; the rotors must
     control roll, pitch, yaw and thrust independently (allocation matrix of rank 4).
 
+    [aero]           (optional table; the model, its sources and the defaults: sim/aero.py)
+    enabled          bool, default true (false: the table is validated, nothing acts)
+    rotor_radius     m, > 0                  default from kn (C_T = 0.015), capped by the hub spacing
+    air_density      kg/m^3, 0 < rho <= 5    default 1.225
+    solidity, lift_slope, profile_drag   blade figures for the defaults: 0.1, 5.7 /rad, 0.02
+    rotor_drag       N/((rad/s)(m/s)), >= 0  in-plane force -c_d n v_perp at each hub (BET default)
+    inflow_thrust    N/((rad/s)(m/s)), >= 0  dT = c_a n v_axial (momentum/BET default)
+    flapping         -, >= 0, disc tilt per advance ratio a1/mu (adds flapping kn/R to c_d)  default 0
+    body_drag_linear     [3] N/(m/s), >= 0, per body axis                  default [0, 0, 0]
+    body_drag_quadratic  [3] N/(m/s)^2, >= 0, per body axis                default from the span
+    wind             [3] m/s NED, each within +-50, constant               default [0, 0, 0]
+
     [[payload]]      (optional, any number; applied in time order, cf. thesis fig. 7.2/7.3)
     time*            s, >= 0, simulation time of the event
     action*          "pickup" | "drop"
@@ -69,12 +96,14 @@ missing required value is refused with VehicleFileError naming the key, e.g.
 from __future__ import annotations
 
 import math
+import random
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
+from sim import aero as _aero
 from sim.airframe import GEOMETRIES, SPINS, Rotor, allocation_matrix, build_geometry
 from sim.rigid_body import (Tensor, add_tensors, inertia_problem, inertia_tensor, parallel_axis)
 from sim.sensors import DEFAULT_MAG_FIELD
@@ -101,6 +130,12 @@ class VehicleFileError(ValueError):
 class MotorConfig:
     time_constant: float
     gain: float
+    dead_time: float = 0.0
+    time_constants: tuple[float, ...] | None = None   # per motor (explicit, or drawn from the spread)
+    gains: tuple[float, ...] | None = None
+    time_constant_spread: float = 0.0
+    gain_spread: float = 0.0
+    spread_seed: int = 0
 
 
 @dataclass(frozen=True)
@@ -114,6 +149,9 @@ class SensorConfig:
     mag_field: tuple[float, float, float] = DEFAULT_MAG_FIELD
     baro_noise: float = 0.0
     home_altitude: float = 0.0
+    esc_rate_hz: float = 250.0
+    gyro_lowpass_hz: float = 0.0
+    gyro_delay: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -140,6 +178,20 @@ class AirframeConfig:
 
     def allocation_matrix(self, com=(0.0, 0.0, 0.0)) -> np.ndarray:
         return allocation_matrix(self.rotors, self.kn, self.km, com)
+
+
+@dataclass(frozen=True)
+class AeroConfig:
+    """The [aero] table with every default resolved (sim/aero.py)."""
+    enabled: bool
+    rotor_radius: float
+    air_density: float
+    rotor_drag: float
+    inflow_thrust: float
+    flapping: float
+    body_drag_linear: tuple[float, float, float]
+    body_drag_quadratic: tuple[float, float, float]
+    wind: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -174,12 +226,18 @@ class VehicleConfig:
     battery: BatteryConfig = field(default_factory=BatteryConfig)
     payload: tuple[PayloadEvent, ...] = ()
     source: str = ""
+    com: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    aero: AeroConfig | None = None
 
     def inertia_tensor(self) -> Tensor:
         return inertia_tensor(self.inertia, self.products)
 
     def base_mass_properties(self) -> MassProperties:
-        return MassProperties(self.mass, (0.0, 0.0, 0.0), self.inertia_tensor())
+        return MassProperties(self.mass, self.com, self.inertia_tensor())
+
+    @property
+    def aero_on(self) -> bool:
+        return self.aero is not None and self.aero.enabled
 
 
 # ----------------------------------------------------------------------------------------------
@@ -324,6 +382,35 @@ class _Table:
             out.append(float(e))
         return tuple(out)
 
+    def boolean(self, k, *, default=_REQUIRED) -> bool:
+        v = self._get(k, default, "true or false")
+        if v is _REQUIRED:
+            return default
+        if not isinstance(v, bool):
+            raise self.err(k, f"must be true or false, got {_typename(v)} {_fmt(v)}")
+        return v
+
+    def numbers(self, k, unit="", *, default=_REQUIRED, gt=None, le=None):
+        """An array of any length (>= 1) of numbers, each checked as `number` does."""
+        what = "an array of numbers" + (f" in {unit}" if unit else "")
+        v = self._get(k, default, what)
+        if v is _REQUIRED:
+            return default
+        if not isinstance(v, list) or not v:
+            got = "an empty array" if isinstance(v, list) else f"{_typename(v)} {_fmt(v)}"
+            raise self.err(k, f"must be {what}, got {got}")
+        out = []
+        for i, e in enumerate(v):
+            if isinstance(e, bool) or not isinstance(e, (int, float)):
+                raise self.err(k, f"element {i} must be a number, got {_typename(e)} {_fmt(e)}")
+            if not math.isfinite(e):
+                raise self.err(k, f"element {i} must be finite, got {_fmt(e)}")
+            msg = self._range_msg(e, unit, gt, None, None, le)
+            if msg:
+                raise self.err(k, f"element {i} {msg}")
+            out.append(float(e))
+        return tuple(out)
+
     def table(self, k, *, required=False) -> "_Table":
         v = self._get(k, _REQUIRED if required else None, "a table")
         if v is _REQUIRED or v is None:
@@ -360,6 +447,7 @@ def _parse_vehicle(t: _Table):
     mass = v.number("mass", "kg", gt=0.0)
     inertia = v.vector("inertia", 3, "kg m^2", gt=0.0)
     products = v.vector("products", 3, "kg m^2", default=(0.0, 0.0, 0.0))
+    com = v.vector("com", 3, "m", default=(0.0, 0.0, 0.0), max_abs=1.0)
     v.done()
     diag_problem = inertia_problem(inertia_tensor(inertia))
     if diag_problem:
@@ -367,14 +455,45 @@ def _parse_vehicle(t: _Table):
     problem = inertia_problem(inertia_tensor(inertia, products))
     if problem:
         raise v.err("products", f"with these products the inertia tensor is not physical: {problem}")
-    return name, mass, inertia, products
+    return name, mass, inertia, products, com
 
 
 def _parse_motors(t: _Table) -> MotorConfig:
     m = t.table("motors", required=True)
     cfg = MotorConfig(time_constant=m.number("time_constant", "s", gt=0.0, le=10.0),
-                      gain=m.number("gain", "", gt=0.0, le=2.0))
+                      gain=m.number("gain", "", gt=0.0, le=2.0),
+                      dead_time=m.number("dead_time", "s", default=0.0, ge=0.0, le=1.0),
+                      time_constants=m.numbers("time_constants", "s", default=None, gt=0.0, le=10.0),
+                      gains=m.numbers("gains", "", default=None, gt=0.0, le=2.0),
+                      time_constant_spread=m.number("time_constant_spread", "", default=0.0, ge=0.0, le=0.9),
+                      gain_spread=m.number("gain_spread", "", default=0.0, ge=0.0, le=0.9),
+                      spread_seed=m.integer("spread_seed", "", default=0, ge=0))
     m.done()
+    for lst, spread in (("time_constants", "time_constant_spread"), ("gains", "gain_spread")):
+        if getattr(cfg, lst) is not None and getattr(cfg, spread) > 0.0:
+            raise m.err(spread, f"give either motors.{lst} or motors.{spread}, not both")
+    return cfg
+
+
+def _resolve_motors(t: _Table, cfg: MotorConfig, n_rotors: int) -> MotorConfig:
+    """Check the per-motor lists' length and draw the spread into per-motor lists."""
+    m = _Table({}, "motors", t.source)
+    for lst in ("time_constants", "gains"):
+        values = getattr(cfg, lst)
+        if values is not None and len(values) != n_rotors:
+            raise m.err(lst, f"must have one value per rotor ({n_rotors}), got {len(values)}")
+    if cfg.time_constant_spread > 0.0 or cfg.gain_spread > 0.0:
+        rng = random.Random(cfg.spread_seed)
+        u_t = [rng.uniform(-1.0, 1.0) for _ in range(n_rotors)]
+        u_k = [rng.uniform(-1.0, 1.0) for _ in range(n_rotors)]
+        if cfg.time_constant_spread > 0.0:
+            cfg = replace(cfg, time_constants=tuple(
+                cfg.time_constant * (1.0 + cfg.time_constant_spread * u) for u in u_t))
+        if cfg.gain_spread > 0.0:
+            gains = tuple(cfg.gain * (1.0 + cfg.gain_spread * u) for u in u_k)
+            if max(gains) > 2.0:
+                raise m.err("gain_spread", f"gives a motor gain of {max(gains):g} (must stay <= 2)")
+            cfg = replace(cfg, gains=gains)
     return cfg
 
 
@@ -391,6 +510,9 @@ def _parse_sensors(t: _Table) -> SensorConfig:
         mag_field=s.vector("mag_field", 3, "gauss", default=d.mag_field, max_abs=10.0),
         baro_noise=s.number("baro_noise", "m", default=d.baro_noise, ge=0.0),
         home_altitude=s.number("home_altitude", "m", default=d.home_altitude, ge=-500.0, le=10000.0),
+        esc_rate_hz=s.number("esc_rate_hz", "Hz", default=d.esc_rate_hz, ge=0.0, le=4000.0),
+        gyro_lowpass_hz=s.number("gyro_lowpass_hz", "Hz", default=d.gyro_lowpass_hz, ge=0.0),
+        gyro_delay=s.number("gyro_delay", "s", default=d.gyro_delay, ge=0.0, le=0.1),
     )
     s.done()
     return cfg
@@ -452,7 +574,50 @@ def _parse_airframe(t: _Table) -> AirframeConfig:
                           arm_length=arm_length)
 
 
-def _parse_payload(t: _Table, mass, inertia, products) -> tuple[PayloadEvent, ...]:
+def _parse_aero(t: _Table, airframe: AirframeConfig) -> AeroConfig | None:
+    if not t.has("aero"):
+        t.seen.add("aero")
+        return None
+    a = t.table("aero")
+    enabled = a.boolean("enabled", default=True)
+    rho = a.number("air_density", "kg/m^3", default=_aero.AIR_DENSITY, gt=0.0, le=5.0)
+    hubs = [r.position for r in airframe.rotors]
+    spacing = min(math.dist(p, q) for i, p in enumerate(hubs) for q in hubs[i + 1:])
+    radius = a.number("rotor_radius", "m", default=None, gt=0.0, le=5.0)
+    if radius is None:
+        radius = _aero.default_radius(airframe.kn, airframe.max_speed, spacing, rho)
+    blade = dict(solidity=a.number("solidity", "", default=_aero.SOLIDITY, gt=0.0, le=1.0),
+                 lift_slope=a.number("lift_slope", "1/rad", default=_aero.LIFT_SLOPE, gt=0.0, le=10.0),
+                 profile_drag=a.number("profile_drag", "", default=_aero.PROFILE_DRAG, ge=0.0, le=1.0))
+    span = 2.0 * (max(math.hypot(p[0], p[1]) for p in hubs) + radius)
+    d = _aero.default_coefficients(radius, airframe.kn, airframe.max_speed, span=span, air_density=rho, **blade)
+    cfg = AeroConfig(
+        enabled=enabled, rotor_radius=radius, air_density=rho,
+        rotor_drag=a.number("rotor_drag", "N/((rad/s)(m/s))", default=d["rotor_drag"], ge=0.0),
+        inflow_thrust=a.number("inflow_thrust", "N/((rad/s)(m/s))", default=d["inflow_thrust"], ge=0.0),
+        flapping=a.number("flapping", "", default=0.0, ge=0.0, le=10.0),
+        body_drag_linear=a.vector("body_drag_linear", 3, "N/(m/s)", default=d["body_drag_linear"], ge=0.0),
+        body_drag_quadratic=a.vector("body_drag_quadratic", 3, "N/(m/s)^2", default=d["body_drag_quadratic"],
+                                     ge=0.0),
+        wind=a.vector("wind", 3, "m/s", default=(0.0, 0.0, 0.0), max_abs=50.0))
+    a.done()
+    return cfg
+
+
+def _check_com(t: _Table, com, mass, airframe: AirframeConfig) -> None:
+    """The rotors must hold the vehicle level with the CoM where it is (minimum-norm hover n^2 >= 0)."""
+    if not any(com):
+        return
+    a = allocation_matrix(airframe.rotors, airframe.kn, airframe.km, com)
+    n2, *_ = np.linalg.lstsq(a, np.array([0.0, 0.0, 0.0, mass * 9.80665]), rcond=None)
+    if float(n2.min()) < 0.0:
+        k = int(n2.argmin())
+        raise VehicleFileError("vehicle.com", f"the rotors cannot hold the vehicle level with the centre of "
+                                              f"mass at {list(com)!r} m (rotor {k} would need negative thrust)",
+                               t.source)
+
+
+def _parse_payload(t: _Table, mass, inertia, products, com=(0.0, 0.0, 0.0)) -> tuple[PayloadEvent, ...]:
     events = []
     for pt in t.tables("payload"):
         ev = PayloadEvent(time=pt.number("time", "s", ge=0.0),
@@ -467,7 +632,7 @@ def _parse_payload(t: _Table, mass, inertia, products) -> tuple[PayloadEvent, ..
                 raise pt.err("inertia", problem)
         events.append((ev, pt))
     events.sort(key=lambda e: e[0].time)
-    comp = MassComposition(mass, inertia_tensor(inertia, products))
+    comp = MassComposition(mass, inertia_tensor(inertia, products), com)
     for ev, pt in events:
         comp.apply(ev)
         props = comp.properties()
@@ -486,16 +651,19 @@ def vehicle_from_dict(data: dict, source: str = "") -> VehicleConfig:
     if not isinstance(data, dict):
         raise VehicleFileError("", "a vehicle description must be a table", source)
     top = _Table(data, "", source)
-    name, mass, inertia, products = _parse_vehicle(top)
+    name, mass, inertia, products, com = _parse_vehicle(top)
     motors = _parse_motors(top)
     sensors = _parse_sensors(top)
     battery = _parse_battery(top)
     airframe = _parse_airframe(top)
-    payload = _parse_payload(top, mass, inertia, products)
+    motors = _resolve_motors(top, motors, len(airframe.rotors))
+    _check_com(top, com, mass, airframe)
+    aero = _parse_aero(top, airframe)
+    payload = _parse_payload(top, mass, inertia, products, com)
     top.done()
     return VehicleConfig(name=name, mass=mass, inertia=inertia, products=products, motors=motors,
                          airframe=airframe, sensors=sensors, battery=battery, payload=payload,
-                         source=source)
+                         source=source, com=com, aero=aero)
 
 
 def load_vehicle_text(text: str, source: str = "<text>") -> VehicleConfig:
