@@ -184,17 +184,15 @@ class Aero:
         vby = 2.0 * (qx * qy - qw * qz) * ux + (1.0 - 2.0 * (qx * qx + qz * qz)) * uy + 2.0 * (qy * qz + qw * qx) * uz
         vbz = 2.0 * (qx * qz + qw * qy) * ux + 2.0 * (qy * qz - qw * qx) * uy + (1.0 - 2.0 * (qx * qx + qy * qy)) * uz
         wx, wy, wz = body.wx, body.wy, body.wz
-        cd, ca = self.c_d, self.c_a
+        ncd, nca = -self.c_d, -self.c_a
         fx = fy = fz = tx = ty = tz = 0.0
         for (rx, ry, rz), n0, n1 in zip(self.arms, old_speeds, new_speeds):
             n = 0.5 * (n0 + n1)
-            # local airspeed v_b + w x r_i
-            lx = vbx + wy * rz - wz * ry
-            ly = vby + wz * rx - wx * rz
-            lz = vbz + wx * ry - wy * rx
-            gx = -cd * n * lx
-            gy = -cd * n * ly
-            gz = -ca * n * lz
+            kd = ncd * n
+            # local airspeed v_b + w x r_i, and the hub's force (-c_d n v_x, -c_d n v_y, -c_a n v_z)
+            gx = kd * (vbx + (wy * rz - wz * ry))
+            gy = kd * (vby + (wz * rx - wx * rz))
+            gz = nca * n * (vbz + (wx * ry - wy * rx))
             fx += gx
             fy += gy
             fz += gz

@@ -146,6 +146,91 @@ def reference_motor_step(self, n_cmd, dt):
         self.hz = 0.5 * sum(c * (a + b) for c, a, b in zip(self._hcoef, old, new))
 
 
+# (the optional effects of the vehicle file, in their straightforward vector form)
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def reference_aero_loads(aero, body, old, new):
+    """sim.aero.Aero.loads: F_i = (-c_d n v_x, -c_d n v_y, -c_a n v_z) of the local airspeed
+    v_b + w x r_i at each hub, torque r_i x F_i, body drag -(c_lin + c_quad |v_b|) v_b."""
+    from sim.rigid_body import quat_to_dcm
+    r = quat_to_dcm(body.quaternion)
+    u = tuple(a - b for a, b in zip(body.velocity, aero.wind))
+    vb = tuple(r[0][i] * u[0] + r[1][i] * u[1] + r[2][i] * u[2] for i in range(3))
+    w = body.rates
+    force, torque = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
+    for arm, n0, n1 in zip(aero.arms, old, new):
+        n = 0.5 * (n0 + n1)
+        local = tuple(a + b for a, b in zip(vb, _cross(w, arm)))
+        f = (-aero.c_d * n * local[0], -aero.c_d * n * local[1], -aero.c_a * n * local[2])
+        t = _cross(arm, f)
+        for i in range(3):
+            force[i] += f[i]
+            torque[i] += t[i]
+    sp = math.sqrt(sum(x * x for x in vb))
+    for i in range(3):
+        force[i] -= (aero.body_lin[i] + aero.body_quad[i] * sp) * vb[i]
+    return (*force, *torque)
+
+
+def reference_general_motor_step(self, history, n_cmd, dt):
+    """Motors with per-motor T_i, K_i and a dead time D = m dt + f dt: the command of step k - m - 1
+    for the first f dt of the step, that of step k - m for the rest, the PT1 exact over each part.
+    `history` is every clamped command so far, starting with the one that holds the initial speeds."""
+    lo, hi = self.min_speed, self.max_speed
+    history.append([lo if c < lo else hi if c > hi else c for c in n_cmd])
+    steps = self.dead_time / dt
+    m = int(math.floor(steps + 1e-9))
+    f = steps - m
+    if f < 1e-9:
+        f = 0.0
+    c2 = history[max(0, len(history) - 1 - m)]
+    c1 = history[max(0, len(history) - 2 - m)]
+    old = self.speeds
+    new = []
+    for i, n in enumerate(old):
+        tau, k = self.time_constants[i], self.gains[i]
+        if not self.dynamics:
+            new.append(c2[i])
+        elif f == 0.0:
+            new.append(n + (k * c2[i] - n) * -math.expm1(-dt / tau))
+        else:
+            v = n + (k * c1[i] - n) * -math.expm1(-f * dt / tau)
+            new.append(v + (k * c2[i] - v) * -math.expm1(-(1.0 - f) * dt / tau))
+    self.speeds = new
+    sq = [0.5 * (a * a + b * b) for a, b in zip(old, new)]
+    t = l = mm = nn = 0.0
+    for s, cl, cm, cn in zip(sq, self._cl, self._cm, self._cn):
+        t += s
+        l += cl * s
+        mm += cm * s
+        nn += cn * s
+    self.thrust = self.kn * t
+    self.L, self.M, self.N = l, mm, nn
+    if self.gyro:
+        self.hz = 0.5 * sum(c * (a + b) for c, a, b in zip(self._hcoef, old, new))
+
+
+def reference_vehicle_step_with_effects(v, history, gyro, controls, dt):
+    """Vehicle.step with aero, the general motors and the gyro chain (low-pass, then a delay line
+    of whole steps, `gyro` = the list of every filtered sample, starting with the initial rates)."""
+    cmd = [min(1.0, max(0.0, c)) * v.max_speed for c in controls]
+    m, b = v.motors, v.body
+    old = m.speeds
+    reference_general_motor_step(m, history, cmd, dt)
+    fx, fy, fz, tx, ty, tz = reference_aero_loads(v.aero, b, old, m.speeds)
+    reference_body_step(b, fx, fy, fz - m.thrust, m.L + tx, m.M + ty, m.N + tz, dt, m.hz)
+    v.battery.step(m.rotor_thrusts(), dt)
+    v.time_us += int(round(dt * 1e6))
+    sc = v.config.sensors
+    a = -math.expm1(-2.0 * math.pi * sc.gyro_lowpass_hz * dt)
+    gyro.append(tuple(y + (w - y) * a for y, w in zip(gyro[-1], b.rates)))
+    delayed = gyro[max(0, len(gyro) - 1 - int(round(sc.gyro_delay / dt)))]
+    return v._sensors.sample(v.time_us, b.quaternion, delayed, b.acceleration, b.pz)
+
+
 def reference_state_frame(server, t_us):
     v = server.vehicle
     qw, qx, qy, qz = v.quaternion
@@ -267,6 +352,34 @@ def test_motor_step_is_bit_identical(dynamics, gyro):
         reference_motor_step(ref, cmd, dt)
         assert (fast.speeds, fast.thrust, fast.L, fast.M, fast.N, fast.hz) == \
             (ref.speeds, ref.thrust, ref.L, ref.M, ref.N, ref.hz), k
+
+
+def test_vehicle_step_with_every_effect_on_is_bit_identical_to_the_vector_form():
+    # GIVEN quad_aero with everything on: aero (defaults, flapping, wind), a CoM offset below and
+    # aside the rotors, per-motor spread, a fractional dead time, a gyro low-pass and delay
+    from sim.vehicle_file import load_vehicle_text, resolve_vehicle
+    text = resolve_vehicle("quad_aero").read_text()
+    text = text.replace("inertia = [3.65e-3, 3.68e-3, 7.03e-3]", "inertia = [3.65e-3, 3.68e-3, 7.03e-3]\ncom = [0.01, -0.005, 0.03]")
+    text = text.replace("gain = 1.0", "gain = 1.0\ndead_time = 0.0123\ngain_spread = 0.05\ntime_constant_spread = 0.2\nspread_seed = 3")
+    text = text.replace("esc_rate_hz = 0.0", "esc_rate_hz = 0.0\ngyro_lowpass_hz = 90.0\ngyro_delay = 0.002")
+    text = text.replace("rotor_radius = 0.0889", "rotor_radius = 0.0889\nflapping = 0.3\nwind = [2.0, -1.0, 0.3]\n"
+                        "body_drag_linear = [0.02, 0.03, 0.05]")
+    cfg = load_vehicle_text(text)
+    kw = dict(seed=5, hovering=True, position=(0.0, 0.0, -3.0), velocity=(1.0, 0.5, -0.2), rates=(0.4, -0.3, 0.2))
+    fast, ref = Vehicle(cfg, **kw), Vehicle(cfg, **kw)
+    history = [[n / k for n, k in zip(ref.motors.speeds, ref.motors.gains)]]
+    gyro = [ref.rates]
+    u = fast.hover_controls()
+    for k in range(2000):
+        c = [x * (1.0 + 0.05 * math.sin(0.013 * k + 1.7 * i)) for i, x in enumerate(u)]
+        fast.step(c, 0.001)
+        sample = reference_vehicle_step_with_effects(ref, history, gyro, c, 0.001)
+        # THEN the body, the rotors and the sensor sample agree exactly, every step
+        assert body_state(fast.body) == body_state(ref.body), k
+        assert fast.motors.speeds == ref.motors.speeds, k
+        assert fast.sensors() == sample, k
+    assert fast.aero is not None and fast.motors._general and not fast._plain
+    assert abs(fast.aero.force[0]) > 0.01 and fast.position[2] < 0.0
 
 
 def test_vehicle_controls_sanitising_unchanged():

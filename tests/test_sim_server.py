@@ -144,3 +144,31 @@ def test_refuses_a_bad_vehicle_file_with_the_key_named(tmp_path):
                          timeout=30)
     assert out.returncode == 2
     assert "vehicle.mass" in out.stderr
+
+
+def _esc_messages_in_one_second(sim_process, *args):
+    proc, ap = sim_process(*args, "--rate", "1000")
+    ap.heartbeat()
+    count = 0
+    for _ in range(1000):  # one simulated second
+        fields, others = ap.next_sample()
+        count += sum(1 for msg in others if msg.get_type() == "ESC_STATUS")
+        ap.actuate(fields[0], [0.0] * 4)
+    return count
+
+
+@pytest.mark.parametrize("rate, expected", [(None, 250), ("50.0", 50), ("0.0", 0)])
+def test_esc_status_goes_at_the_vehicle_files_rate(sim_process, tmp_path, rate, expected):
+    # GIVEN the Hummingbird with sensors.esc_rate_hz set (or not: 250 Hz as always)
+    from sim.vehicle_file import resolve_vehicle
+    text = resolve_vehicle("hummingbird").read_text()
+    if rate is not None:
+        text = text.replace("gyro_noise = 0.005", f"gyro_noise = 0.005\nesc_rate_hz = {rate}")
+    path = tmp_path / "v.toml"
+    path.write_text(text)
+    # THEN one simulated second carries that many ESC_STATUS messages (4 rotors: one message each)
+    assert _esc_messages_in_one_second(sim_process, "--vehicle", str(path)) == expected
+
+
+def test_esc_hz_on_the_command_line_overrides_the_vehicle_file(sim_process):
+    assert _esc_messages_in_one_second(sim_process, "--vehicle", "quad_aero", "--esc-hz", "100") == 100

@@ -231,3 +231,102 @@ def test_state_snapshot():
     s = v.state
     assert s.time_us == 1000 and s.position == v.position and s.rotor_speeds == v.rotor_speeds
     assert s.thrust_total == pytest.approx(0.298 * GRAVITY)
+
+
+# -- gyro driver, centre-of-mass offset, motor spread in the vehicle ----------------------------------
+
+def test_gyro_low_pass_is_a_first_order_step_response():
+    # GIVEN a 20 Hz gyro low-pass on the test stand, the body at rest, no noise
+    text = hb_text().replace("gyro_noise = 0.005", "gyro_noise = 0.0\ngyro_lowpass_hz = 20.0")
+    v = Vehicle(load_vehicle_text(text), rotational_only=True, hovering=True)
+    u = v.hover_controls()
+    v.step(u, 0.001)
+    np.testing.assert_allclose(v.sensors().gyro, 0.0, atol=1e-15)
+    # WHEN the body's roll rate steps to 1 rad/s (held: no torque, no cross coupling)
+    v.body.set_state(rates=(1.0, 0.0, 0.0))
+    tau = 1.0 / (2.0 * math.pi * 20.0)
+    for j in range(1, 60):
+        v.step(u, 0.001)
+        # THEN the gyro reads 1 - exp(-t / tau) at every sample, t = j dt
+        assert v.sensors().gyro[0] == pytest.approx(1.0 - math.exp(-j * 0.001 / tau), rel=1e-9)
+    assert v.rates[0] == pytest.approx(1.0, abs=1e-12)
+
+
+def test_gyro_delay_shifts_the_samples_by_whole_steps():
+    text = hb_text().replace("gyro_noise = 0.005", "gyro_noise = 0.0\ngyro_delay = 0.003")
+    v = Vehicle(load_vehicle_text(text), rotational_only=True, hovering=True)
+    u = v.hover_controls()
+    truth, read = [], []
+    for j in range(10):
+        v.body.set_state(rates=(0.1 * j, 0.0, 0.0))
+        v.step(u, 0.001)
+        truth.append(v.rates[0])
+        read.append(v.sensors().gyro[0])
+    assert read[3:] == truth[:-3]
+    assert read[:3] == [0.0, 0.0, 0.0]
+
+
+def test_a_hovering_vehicle_with_a_com_offset_needs_the_expected_differential_thrust():
+    # GIVEN the Hummingbird (quad-plus, l = 0.17 m) with its CoM 2 cm forward of the rotors' centre
+    cx, l = 0.02, 0.17
+    text = hb_text().replace("inertia = [5.6e-3, 5.6e-3, 8.9e-3]", f"inertia = [5.6e-3, 5.6e-3, 8.9e-3]\ncom = [{cx}, 0.0, 0.0]")
+    v = Vehicle(load_vehicle_text(text), position=(0.0, 0.0, -5.0), hovering=True)
+    t = [v.config.airframe.kn * n * n for n in v.hover_speeds()]
+    # THEN about the CoM: roll T2 = T4, yaw T2 + T4 = T1 + T3, pitch (l - cx) T1 - (l + cx) T3 - cx (T2 + T4) = 0
+    # (the side rotors now have the lever arm -cx too), so (l - 2 cx) T1 = (l + 2 cx) T3: the front one carries more
+    assert t[0] / t[2] == pytest.approx((l + 2 * cx) / (l - 2 * cx), rel=1e-9)
+    assert t[1] == pytest.approx(t[3], rel=1e-12) and t[1] + t[3] == pytest.approx(t[0] + t[2], rel=1e-12)
+    assert sum(t) == pytest.approx(0.298 * GRAVITY, rel=1e-12)
+    u = v.hover_controls()
+    for _ in range(2000):
+        v.step(u, 0.001)
+    np.testing.assert_allclose(v.rates, 0.0, atol=1e-9)
+    assert v.position[2] == pytest.approx(-5.0, abs=1e-6)
+    # and equal thrusts (what an allocation that ignores the offset gives) pitch it nose down at
+    # q_dot = -cx m g / Jyy
+    w = Vehicle(load_vehicle_text(text), rotational_only=True)
+    n_eq = math.sqrt(0.298 * GRAVITY / (4 * w.config.airframe.kn))
+    w.motors.speeds = [n_eq] * 4
+    w.motors.update_loads_now()
+    w.step([n_eq / 0.9 / 1000.0] * 4, 0.001)
+    assert w.rates[1] / 0.001 == pytest.approx(-cx * 0.298 * GRAVITY / 5.6e-3, rel=1e-6)
+
+
+def test_com_offset_the_rotors_cannot_hold_is_refused():
+    from sim.vehicle_file import VehicleFileError
+    text = hb_text().replace("inertia = [5.6e-3, 5.6e-3, 8.9e-3]", "inertia = [5.6e-3, 5.6e-3, 8.9e-3]\ncom = [0.2, 0.0, 0.0]")
+    with pytest.raises(VehicleFileError) as e:
+        load_vehicle_text(text)
+    assert e.value.key == "vehicle.com" and "negative thrust" in str(e.value)
+
+
+def test_motor_spread_is_seeded_and_hover_controls_divide_each_gain():
+    text = hb_text().replace("gain = 0.9", "gain = 0.9\ngain_spread = 0.1\ntime_constant_spread = 0.2\nspread_seed = 7")
+    a, b = load_vehicle_text(text), load_vehicle_text(text)
+    assert a.motors.gains == b.motors.gains and len(set(a.motors.gains)) == 4
+    assert all(0.81 <= k <= 0.99 for k in a.motors.gains)
+    assert all(0.04 <= t <= 0.06 for t in a.motors.time_constants)
+    other = load_vehicle_text(text.replace("spread_seed = 7", "spread_seed = 8"))
+    assert other.motors.gains != a.motors.gains
+    v = Vehicle(a, position=(0.0, 0.0, -5.0), hovering=True)
+    u = v.hover_controls()
+    for _ in range(3000):
+        v.step(u, 0.001)
+    np.testing.assert_allclose(v.rates, 0.0, atol=1e-9)
+    assert v.truth()["gains"] == list(a.motors.gains)
+
+
+def test_files_without_the_new_keys_step_bit_identically_to_explicit_defaults():
+    # explicit defaults of every new key take the plain path: the same state, bit for bit
+    text = hb_text().replace("gain = 0.9", "gain = 0.9\ndead_time = 0.0").replace(
+        "gyro_noise = 0.005", "gyro_noise = 0.005\ngyro_lowpass_hz = 0.0\ngyro_delay = 0.0\nesc_rate_hz = 250.0") \
+        .replace("inertia = [5.6e-3, 5.6e-3, 8.9e-3]", "inertia = [5.6e-3, 5.6e-3, 8.9e-3]\ncom = [0.0, 0.0, 0.0]")
+    a = Vehicle(HB, seed=2, position=(0, 0, -3), hovering=True, rates=(0.3, -0.1, 0.2))
+    b = Vehicle(load_vehicle_text(text), seed=2, position=(0, 0, -3), hovering=True, rates=(0.3, -0.1, 0.2))
+    assert b._plain and not b.motors._general
+    u = a.hover_controls()
+    for j in range(500):
+        c = [x * (1.0 + 0.02 * math.sin(0.02 * j + i)) for i, x in enumerate(u)]
+        a.step(c, 0.001)
+        b.step(c, 0.001)
+        assert a.state == b.state and a.sensors() == b.sensors()

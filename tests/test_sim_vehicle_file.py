@@ -51,7 +51,7 @@ def test_contract_example_loads():
     assert c.motors.gain == 0.9 and c.battery.cells == 3
 
 
-@pytest.mark.parametrize("name", ["hummingbird", "hexa", "hummingbird_products"])
+@pytest.mark.parametrize("name", ["hummingbird", "hexa", "hummingbird_products", "quad_aero", "hexa_untuned"])
 def test_shipped_vehicles_load_and_can_hover(name):
     assert name in shipped_vehicles()
     c = load_vehicle(name)
@@ -233,3 +233,85 @@ offset = [0.0, 0.0, 0.05]
 ])
 def test_bad_payload_event_is_refused(body, key):
     assert refused(BASE + "\n[[payload]]\n" + body).key == key
+
+
+# -- the optional effects: [aero], motor dead time and spread, gyro chain, ESC rate, CoM -------------
+@pytest.mark.parametrize("text, key", [
+    (BASE + "\n[aero]\nrotor_dag = 1.0\n", "aero.rotor_dag"),
+    (BASE.replace("gain = 0.9", "gain = 0.9\ndeadtime = 0.01"), "motors.deadtime"),
+    (BASE.replace("gyro_noise = 0.0", "gyro_noise = 0.0\nesc_rate = 50.0"), "sensors.esc_rate"),
+    (BASE.replace("mass = 0.298", "mass = 0.298\ncog = [0.0, 0.0, 0.0]"), "vehicle.cog"),
+])
+def test_unknown_keys_of_the_new_tables_are_refused(text, key):
+    e = refused(text)
+    assert e.key == key and "unknown key" in str(e)
+
+
+@pytest.mark.parametrize("old, new, key, words", [
+    ("gain = 0.9", "gain = 0.9\ndead_time = -0.01", "motors.dead_time", "must be >= 0"),
+    ("gain = 0.9", "gain = 0.9\ndead_time = 2.0", "motors.dead_time", "must be <= 1"),
+    ("gain = 0.9", "gain = 0.9\ngains = [0.9, 0.9, 0.9]", "motors.gains", "one value per rotor (4), got 3"),
+    ("gain = 0.9", "gain = 0.9\ngains = [0.9, 0.9, 3.0, 0.9]", "motors.gains", "element 2 must be <= 2"),
+    ("gain = 0.9", "gain = 0.9\ntime_constants = []", "motors.time_constants", "empty"),
+    ("gain = 0.9", "gain = 0.9\ngains = [0.9, 0.9, 0.9, 0.9]\ngain_spread = 0.1", "motors.gain_spread", "not both"),
+    ("gain = 0.9", "gain = 0.9\ntime_constant_spread = 1.5", "motors.time_constant_spread", "must be <= 0.9"),
+    ("gain = 0.9", "gain = 1.9\ngain_spread = 0.5\nspread_seed = 1", "motors.gain_spread", "must stay <= 2"),
+    ("gain = 0.9", "gain = 0.9\nspread_seed = -1", "motors.spread_seed", "must be >= 0"),
+    ("gyro_noise = 0.0", "gyro_noise = 0.0\nesc_rate_hz = -1.0", "sensors.esc_rate_hz", "must be >= 0"),
+    ("gyro_noise = 0.0", "gyro_noise = 0.0\nesc_rate_hz = 5000.0", "sensors.esc_rate_hz", "must be <= 4000"),
+    ("gyro_noise = 0.0", "gyro_noise = 0.0\ngyro_lowpass_hz = -5.0", "sensors.gyro_lowpass_hz", "must be >= 0"),
+    ("gyro_noise = 0.0", "gyro_noise = 0.0\ngyro_delay = 0.5", "sensors.gyro_delay", "must be <= 0.1"),
+    ("mass = 0.298", "mass = 0.298\ncom = [0.0, 0.0]", "vehicle.com", "array of 3 numbers"),
+    ("mass = 0.298", "mass = 0.298\ncom = [0.0, 0.0, 2.0]", "vehicle.com", "within +-1"),
+    ("mass = 0.298", "mass = 0.298\ncom = [0.0, 0.3, 0.0]", "vehicle.com", "negative thrust"),
+])
+def test_bad_values_of_the_new_keys_are_refused_in_one_line(old, new, key, words):
+    e = refused(BASE.replace(old, new, 1))
+    assert e.key == key and words in str(e) and "\n" not in str(e)
+
+
+@pytest.mark.parametrize("aero, key, words", [
+    ("enabled = 1\n", "aero.enabled", "true or false"),
+    ("rotor_radius = 0.0\n", "aero.rotor_radius", "must be > 0"),
+    ("rotor_drag = -1e-5\n", "aero.rotor_drag", "must be >= 0"),
+    ("inflow_thrust = \"big\"\n", "aero.inflow_thrust", "must be a number"),
+    ("body_drag_quadratic = [0.1, 0.1]\n", "aero.body_drag_quadratic", "array of 3 numbers"),
+    ("body_drag_linear = [0.1, -0.1, 0.0]\n", "aero.body_drag_linear", "element 1 must be >= 0"),
+    ("wind = [0.0, 80.0, 0.0]\n", "aero.wind", "within +-50"),
+    ("air_density = 0.0\n", "aero.air_density", "must be > 0"),
+])
+def test_bad_aero_values_are_refused(aero, key, words):
+    e = refused(BASE + "\n[aero]\n" + aero)
+    assert e.key == key and words in str(e) and "\n" not in str(e)
+
+
+def test_files_without_the_new_tables_have_everything_off():
+    c = load_vehicle_text(BASE)
+    assert c.aero is None and not c.aero_on and c.com == (0.0, 0.0, 0.0)
+    assert (c.motors.dead_time, c.motors.time_constants, c.motors.gains) == (0.0, None, None)
+    assert (c.sensors.esc_rate_hz, c.sensors.gyro_lowpass_hz, c.sensors.gyro_delay) == (250.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("name", ["quad_aero", "hexa_untuned"])
+def test_the_third_party_vehicles_load_as_described(name):
+    c = load_vehicle(name)
+    if name == "quad_aero":
+        assert c.mass == 0.5 and c.inertia == (3.65e-3, 3.68e-3, 7.03e-3) and c.motors.time_constant == 0.005
+        assert c.aero_on and c.sensors.esc_rate_hz == 0.0 and c.airframe.geometry == "quad_x"
+        assert c.airframe.arm_length == 0.17
+    else:
+        assert c.mass == 1.23 and c.inertia == (0.0121, 0.0134, 0.0229) and len(c.airframe.rotors) == 6
+        assert (c.motors.time_constant, c.motors.gain, c.sensors.gyro_noise) == (0.03, 1.0, 0.004)
+        assert (c.airframe.kn, c.airframe.km, c.airframe.max_speed, c.airframe.arm_length) == (1.05e-5, 0.0175, 950.0, 0.25)
+        assert c.aero is None
+
+
+def test_batch_plant_refuses_vehicles_with_effects_it_does_not_model():
+    from sim.batch_plant import BatchPlant
+    with pytest.raises(ValueError, match=r"does not model \[aero\]"):
+        BatchPlant(load_vehicle("quad_aero"), 3)
+    text = BASE.replace("gain = 0.9", "gain = 0.9\ndead_time = 0.01").replace(
+        "gyro_noise = 0.0", "gyro_noise = 0.0\ngyro_lowpass_hz = 80.0")
+    with pytest.raises(ValueError, match="motors.dead_time, sensors.gyro_lowpass_hz"):
+        BatchPlant(load_vehicle_text(text), 3)
+    BatchPlant(load_vehicle("hexa_untuned"), 3)  # nothing it cannot model
