@@ -71,10 +71,13 @@ class Motors:
             raise ValueError(f"time_constants and gains need {n_r} values")
         if self.dynamics and not min(self.time_constants) > 0.0:
             raise ValueError("time_constants must be > 0 s")
-        # the general step (per-motor lag, dead time) only when something needs it
+        # the general step (per-motor lag, dead time) only when something needs it: the plain
+        # step below stays the hot path, untouched
         self._general = time_constants is not None or gains is not None or self.dead_time > 0.0
         self._gdt = None
         self._queue = None
+        if self._general:
+            self.step = self._step_general
         self._alpha_dt = None
         self._alpha = 0.0
         if initial_speeds is None:
@@ -121,8 +124,6 @@ class Motors:
 
     def step(self, n_cmd, dt: float) -> None:
         """Advance the rotor speeds by dt with the commands n_cmd (rad/s, one per rotor, finite)."""
-        if self._general:
-            return self._step_general(n_cmd, dt)
         lo, hi = self.min_speed, self.max_speed
         old = self.speeds
         if self.dynamics:

@@ -139,8 +139,11 @@ class Vehicle:
         self._gyro_lp = (self.body.wx, self.body.wy, self.body.wz)
         self._gyro_line = deque([self._gyro_lp], maxlen=1)
         self._gyro_out = self._gyro_lp
-        # the plain step unless an effect needs more
+        # the plain step and sensors unless an effect needs more (the plain ones stay the hot path)
         self._plain = self.aero is None and not self._gyro_chain
+        if not self._plain:
+            self.step = self._step_with_effects
+            self.sensors = self._sensors_with_effects
         self._apply_due_events()
         if hovering:
             n_h = self.hover_speeds()
@@ -151,6 +154,7 @@ class Vehicle:
     # -- the tick ----------------------------------------------------------------------------------
     def step(self, controls, dt: float = 0.001) -> None:
         """Advance by dt (s) with normalised commands controls[i] = n_cmd,i / max_speed in [0, 1]."""
+        # (_commands and _step_with_effects are this step with the optional effects: keep them alike)
         ms = self.max_speed
         nc = len(controls)
         cmd = []
@@ -175,20 +179,43 @@ class Vehicle:
                 raise ValueError(f"dt must be > 0 s and finite, got {dt!r}")
             self._dt = dt
             self._dt_us = int(round(dt * 1e6))
-            self._set_gyro_chain(dt)
         m = self.motors
-        if self._plain:
-            m.step(cmd, dt)
-            self.body.step(0.0, 0.0, -m.thrust, m.L, m.M, m.N, dt, m.hz)
-        else:
-            self._step_with_effects(cmd, dt)
+        m.step(cmd, dt)
+        self.body.step(0.0, 0.0, -m.thrust, m.L, m.M, m.N, dt, m.hz)
         self.battery.step(m.rotor_thrusts(), dt)
         self.time_us += self._dt_us
         if self._events and self._events[0].time_us <= self.time_us:
             self._apply_due_events()
 
-    def _step_with_effects(self, cmd, dt: float) -> None:
-        """Steps (2)-(3) with the aerodynamic loads and the gyro chain (module docstring)."""
+    def _commands(self, controls) -> list[float]:
+        """Step (1) of `step`: the sanitised commands in rad/s."""
+        ms = self.max_speed
+        nc = len(controls)
+        cmd = []
+        for i in range(self.n_rotors):
+            c = controls[i] if i < nc else 0.0
+            if type(c) is not float:
+                try:
+                    c = float(c)
+                except (TypeError, ValueError):
+                    c = 0.0
+            if c >= 0.0:
+                if c > 1.0:
+                    c = 1.0 if c < _INF else 0.0
+            else:  # negative, -inf or NaN
+                c = 0.0
+            cmd.append(c * ms)
+        return cmd
+
+    def _step_with_effects(self, controls, dt: float = 0.001) -> None:
+        """`step` with the aerodynamic loads and the gyro chain (module docstring)."""
+        cmd = self._commands(controls)
+        if dt != self._dt:
+            if not (dt > 0.0 and math.isfinite(dt)):
+                raise ValueError(f"dt must be > 0 s and finite, got {dt!r}")
+            self._dt = dt
+            self._dt_us = int(round(dt * 1e6))
+            self._set_gyro_chain(dt)
         m, b = self.motors, self.body
         old = m.speeds
         m.step(cmd, dt)
@@ -197,6 +224,10 @@ class Vehicle:
             b.step(fx, fy, fz - m.thrust, m.L + tx, m.M + ty, m.N + tz, dt, m.hz)
         else:
             b.step(0.0, 0.0, -m.thrust, m.L, m.M, m.N, dt, m.hz)
+        self.battery.step(m.rotor_thrusts(), dt)
+        self.time_us += self._dt_us
+        if self._events and self._events[0].time_us <= self.time_us:
+            self._apply_due_events()
         if self._gyro_chain:
             a = self._gyro_alpha
             lx, ly, lz = self._gyro_lp
@@ -236,6 +267,12 @@ class Vehicle:
     # -- sensors -----------------------------------------------------------------------------------
     def sensors(self) -> SensorSample:
         """One sample of every sensor (gyro, accel, mag, baro) at the current time; draws noise."""
+        b = self.body
+        return self._sensors.sample(self.time_us, (b.qw, b.qx, b.qy, b.qz), (b.wx, b.wy, b.wz),
+                                    (b.ax, b.ay, b.az), b.pz)
+
+    def _sensors_with_effects(self) -> SensorSample:
+        """`sensors` with the gyro chain's output in place of the true rates."""
         b = self.body
         rates = self._gyro_out if self._gyro_chain else (b.wx, b.wy, b.wz)
         return self._sensors.sample(self.time_us, (b.qw, b.qx, b.qy, b.qz), rates,

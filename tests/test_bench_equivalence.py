@@ -395,6 +395,23 @@ def test_vehicle_controls_sanitising_unchanged():
         assert [round(s, 9) for s in v.rotor_speeds] == speeds
 
 
+def test_vehicle_with_effects_sanitises_the_controls_as_the_plain_step():
+    # the effects' step has its own copy of step (1): the same speeds for the same bad controls
+    import numpy as np
+    from sim.vehicle_file import load_vehicle_text, resolve_vehicle
+    text = resolve_vehicle("hummingbird").read_text().replace("gyro_noise = 0.005", "gyro_noise = 0.005\ngyro_delay = 0.002")
+    plain = Vehicle("hummingbird", rotational_only=True, motor_dynamics=False)
+    effects = Vehicle(load_vehicle_text(text), rotational_only=True, motor_dynamics=False)
+    assert not effects._plain and plain._plain
+    cases = [[0.5, float("nan"), -0.1, 2.0], [float("inf"), float("-inf"), "x", None],
+             [np.float32(0.25), 1, 0.75], [0.1] * 16, []]
+    for controls in cases:
+        plain.step(controls, 0.001)
+        effects.step(controls, 0.001)
+        assert effects.rotor_speeds == plain.rotor_speeds
+        assert effects.state == plain.state
+
+
 @pytest.mark.parametrize("test_stand", [False, True])
 def test_server_frames_are_byte_identical_to_the_pymavlink_version(test_stand):
     # GIVEN two simulators with the same seed and noise, one through the lean frames, one through pymavlink
