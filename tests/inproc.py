@@ -10,6 +10,7 @@ from types import SimpleNamespace
 
 from onboard.airframe import load_airframe
 from onboard.core import OnboardCore
+from onboard.node.commands import CoreCommands
 from protocol.params import PARAMS
 from sim.cli import resolve_vehicle
 from sim.vehicle import Vehicle
@@ -56,6 +57,6 @@ class Flight:
 
     def command(self, command, *params):
         """Run a command handler as the command server would; returns (result, progress, reason)."""
-        handler = self.core.command_handlers()[command]
+        handler = CoreCommands(self.core).handlers()[command]
         full = tuple(params) + (0.0,) * (7 - len(params))
         return handler(full, SimpleNamespace(get_srcSystem=lambda: 255, get_srcComponent=lambda: 190))

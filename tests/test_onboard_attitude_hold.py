@@ -6,16 +6,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from onboard.control.attitude_hold import (
-    AltitudeHold,
-    AttitudeHold,
-    advance_yaw,
-    quaternion_error,
-    quaternion_from_euler,
-    ramp_altitude,
-    tilt_cosine,
-    yaw_from_quaternion,
-)
+from onboard.control.altitude_hold import AltitudeHold, ramp_altitude
+from onboard.control.attitude_hold import AttitudeHold, advance_yaw, quaternion_error
+from onboard.rotation import quaternion_from_euler, tilt_cosine, yaw_from_quaternion
 
 G = 9.80665
 

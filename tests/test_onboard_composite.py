@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from onboard.estimation.angular_accel import AngularAccelerationKF
-from onboard.control.composite import CompositeMRAC, RecursiveIV, torque_regressor
+from onboard.control.composite import CompositeMRAC
+from onboard.estimation.recursive_iv import RecursiveIV, torque_regressor
 from onboard.modes.calibration_manoeuvre import TEST_STAND
 from onboard.control.mrac import RateMRAC
 from onboard.control.projection import BoxProjection

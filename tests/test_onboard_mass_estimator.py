@@ -6,13 +6,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from onboard.control.attitude_hold import quaternion_from_euler
+from onboard.rotation import quaternion_from_euler, tilt_cosine
 from onboard.estimation.mass_estimator import (
     MassEstimator,
     MassMode,
     calibrate_kn,
     thrust_from_speeds,
-    tilt_cosine,
 )
 
 G = 9.80665

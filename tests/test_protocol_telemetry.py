@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from onboard.node.process import STREAMS_FAST, STREAMS_SERIAL
+from onboard.node.telemetry import STREAMS_FAST, STREAMS_SERIAL
 from protocol import ftp
 from protocol.dialect import mavlink
 from protocol.telemetry import STREAM_SHARE, StreamSpec, TelemetryScheduler, TokenBucket, frame_bytes, serial_capacity

@@ -100,9 +100,9 @@ def measure_onboard(quick: bool) -> dict:
     n = 3000 if quick else 30000
     out = {"onboard_step_us": _compact(bench_hot.measure_step(n)),
            "onboard_cycle_us": _compact(bench_hot.measure_cycle(n))}
-    import onboard.core
+    import onboard.control.rate_controller
 
-    if "CompositeMRAC" not in vars(onboard.core):
+    if "CompositeMRAC" not in vars(onboard.control.rate_controller):
         out["onboard_step_composite_us"] = None
         out["onboard_step_composite_note"] = "composite adaptation (ARC_CTRL = 2) is not in the control cycle yet"
     else:

@@ -37,10 +37,10 @@ from typing import Sequence
 import numpy as np
 
 from onboard.airframe import Airframe
+from onboard.rotation import G
 
 __all__ = ["AllocationError", "Allocator", "effectiveness_matrix"]
 
-STANDARD_GRAVITY = 9.80665
 _isfinite = math.isfinite
 _sqrt = math.sqrt
 
@@ -238,11 +238,11 @@ class Allocator:
             T += f
         return (L, M, N, T)
 
-    def hover_speeds(self, mass: float, g: float = STANDARD_GRAVITY) -> list[float]:
+    def hover_speeds(self, mass: float, g: float = G) -> list[float]:
         """Rotor speeds [rad/s] that hold ``mass`` [kg] level without torque (unsaturated)."""
         weight = mass * g
         return [math.sqrt(max(c * weight, 0.0) / self.kn) for (_, _, _, c) in self._rows]
 
-    def hover_speed(self, mass: float, g: float = STANDARD_GRAVITY) -> float:
+    def hover_speed(self, mass: float, g: float = G) -> float:
         """Common hover speed sqrt(m g / (N kn)) [rad/s] (exact for symmetric layouts)."""
         return math.sqrt(mass * g / (self.n_rotors * self.kn))

@@ -18,7 +18,7 @@ w_ref into the error, which is what we do (w_des -> reference model -> w_ref, w_
 
 Actuator lag (thesis sec. 5.3.2, "pseudo-hedge").  The motors deliver the commanded torque through
 a first-order lag G(s) = 1/(tau_m s + 1) (sec. 3.4).  Fed straight into eq. 5.20 the lag biases the
-estimate (ARCHITECTURE.md sec. 6: about 15 % low for a 0.2 s reference model).  We account for it
+estimate (docs/architecture.md sec. 6: about 15 % low for a 0.2 s reference model).  We account for it
 the way pseudo-control hedging does: the reference the vehicle is asked to follow is the reference
 model's output passed through the actuator model, w_m = G w_ref, and the regressor that drives the
 adaptation is passed through the same model, F_f = G F.  With tau = -K e + F J_hat and a slowly
@@ -30,7 +30,7 @@ which is eq. 5.28 with F replaced by F_f, plus a residual that is quadratic in t
 for the rates a multirotor flies; the law J_hat' = -Gamma F_f^T e is then unbiased.  With
 tau_m = 0 the filter is the identity and the laws are exactly eq. 5.20/5.21.
 
-Discrete time (ARCHITECTURE.md sec. 6): the law runs at a fixed step dt.  The adaptation is
+Discrete time (docs/architecture.md sec. 6): the law runs at a fixed step dt.  The adaptation is
 integrated with forward Euler, stable while roughly Gamma |F|^2 / K dt < 2; the reference model and
 the actuator model are integrated exactly.
 

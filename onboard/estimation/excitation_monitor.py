@@ -296,3 +296,34 @@ class ExcitationMonitor:
 
     def window_time(self) -> float:
         return self._ring_time + self._blk_time
+
+
+# The drift monitor counts an axis as excited while its reference acceleration is above
+# EXCITATION_ACCEL (rad/s^2), and for EXCITATION_HOLD_S (s) after.
+EXCITATION_ACCEL = 0.2
+EXCITATION_HOLD_S = 3.0
+
+
+class ExcitationHold:
+    """"Excited" for the drift check: the windowed PE measure, or a reference acceleration on the
+    axis within the last EXCITATION_HOLD_S (the windowed measure lags the start of a manoeuvre,
+    while the estimate starts learning at once)."""
+
+    def __init__(self) -> None:
+        self.until = [-1.0, -1.0, -1.0]   # vehicle time each axis stays excited until
+
+    def excited(self, t: float, ax: float, ay: float, az: float, windowed) -> list:
+        """Per parameter: ``windowed`` (the monitor's ``excited``) or the axis held excited at ``t``
+        by the reference accelerations (ax, ay, az); products of inertia by any axis."""
+        until = self.until
+        if abs(ax) > EXCITATION_ACCEL:
+            until[0] = t + EXCITATION_HOLD_S
+        if abs(ay) > EXCITATION_ACCEL:
+            until[1] = t + EXCITATION_HOLD_S
+        if abs(az) > EXCITATION_ACCEL:
+            until[2] = t + EXCITATION_HOLD_S
+        axes = (t < until[0], t < until[1], t < until[2])
+        if len(windowed) == 3:
+            return [windowed[0] or axes[0], windowed[1] or axes[1], windowed[2] or axes[2]]
+        anyaxis = axes[0] or axes[1] or axes[2]
+        return [windowed[c] or (axes[c] if c < 3 else anyaxis) for c in range(len(windowed))]

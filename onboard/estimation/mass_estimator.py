@@ -45,17 +45,15 @@ import math
 from typing import Iterable, Sequence
 
 from onboard.estimation.rls import ScalarRLS
+from onboard.rotation import G
 
 __all__ = [
-    "STANDARD_GRAVITY",
     "MassEstimator",
     "MassMode",
     "calibrate_kn",
     "thrust_from_speeds",
-    "tilt_cosine",
 ]
 
-STANDARD_GRAVITY = 9.80665
 _isfinite = math.isfinite
 
 
@@ -75,13 +73,7 @@ def thrust_from_speeds(kn: float, rotor_speeds: Sequence[float]) -> float:
     return kn * s
 
 
-def tilt_cosine(qw: float, qx: float, qy: float, qz: float) -> float:
-    """cos(phi) cos(theta) = R33 of the body-to-NED rotation of quaternion (w, x, y, z)."""
-    nn = qw * qw + qx * qx + qy * qy + qz * qz
-    return (qw * qw - qx * qx - qy * qy + qz * qz) / nn
-
-
-def calibrate_kn(samples: Iterable[Sequence[float]], mass: float, g: float = STANDARD_GRAVITY) -> float:
+def calibrate_kn(samples: Iterable[Sequence[float]], mass: float, g: float = G) -> float:
     """Thrust coefficient from a hover with known ``mass`` (eq. 6.13), averaged over samples.
 
     Each sample is ``(sum_i n_i^2, cos(phi) cos(theta))``. Averaging the vertical force
@@ -120,7 +112,7 @@ class MassEstimator:
         P0: float = 1.0,
         R: float = 1e-3,
         forgetting: float = 1.0,
-        g: float = STANDARD_GRAVITY,
+        g: float = G,
         dt: float = 0.001,
         min_tilt_cosine: float = 0.5,
         convergence_time: float = 2.0,

@@ -8,7 +8,7 @@ of time".  We excite one axis at a time with a sine doublet of the body rate,
 
 chosen over the square pulses of the figure because a smooth rate keeps the reference acceleration
 (the regressor F of eq. 5.19) bounded, |w_dot| <= 2 pi A / P: the discrete adaptation law is
-stable only while Gamma |F|^2 / K dt < 2 (ARCHITECTURE.md sec. 6).  Each period integrates to a
+stable only while Gamma |F|^2 / K dt < 2 (docs/architecture.md sec. 6).  Each period integrates to a
 zero angle change, and alternating signs make the mean tilt of consecutive periods cancel, so in
 flight the vehicle comes back level with no net velocity.  ``angle`` gives that integral, the
 attitude setpoint that goes with the rate, for flying the manoeuvre through attitude hold.

@@ -12,7 +12,7 @@ flying what it was doing; STATUSTEXT), regained when one arrives.
 """
 from __future__ import annotations
 
-G = 9.80665
+from onboard.rotation import G
 
 SILENCE_S = 0.1        # vehicle link silent this long (wall time) in real-time mode: failsafe
 SEND_PERIOD_S = 0.01   # HIL_ACTUATOR_CONTROLS period while the vehicle link is silent

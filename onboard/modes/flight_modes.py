@@ -1,7 +1,7 @@
 """Flight modes of the onboard process: arming, take-off, hover, calibration, landing.
 
 A small pure state machine.  Commands (from the GCS or ``--auto``) ask for transitions and get a
-verdict back (accepted, or denied with a reason for COMMAND_ACK/STATUSTEXT); ``update`` advances
+verdict back (``Verdict``: accepted, or refused with a reason for COMMAND_ACK/STATUSTEXT); ``update`` advances
 the altitude setpoint ramp and the mode from the vehicle's state.  No clock: time is the vehicle
 link's ``time_usec`` in seconds.
 
@@ -20,8 +20,15 @@ MODE_NUMBER = {DISARMED: 0, IDLE: 1, TAKEOFF: 2, HOVER: 3, LANDING: 4}
 
 @dataclass
 class Verdict:
+    """The answer to a command: accepted or refused, with a text (a refusal's reason, or what an
+    accepted command started).  ``temporary``: a refusal that may pass when retried (the node
+    answers MAV_RESULT_TEMPORARILY_REJECTED); ``in_progress``: accepted and still running, progress
+    and the final answer follow (MAV_RESULT_IN_PROGRESS)."""
+
     accepted: bool
     reason: str = ""
+    temporary: bool = False
+    in_progress: bool = False
 
 
 class FlightSupervisor:

@@ -252,6 +252,16 @@ def check_state(data: dict, table, n_rotors: int) -> tuple[dict, list[str]]:
     return clean, problems
 
 
+def learned_state(core) -> dict:
+    """What persists of the core: its learned estimates (the node adds the parameters)."""
+    return {
+        "inertia": list(core.mrac.estimate),
+        "mass": core.mass.mass if core.mass_learned else None,
+        "mass_variance": core.mass.variance if core.mass_learned else None,
+        "motor_gains": list(core.motor_gain.gains),
+    }
+
+
 def apply_learned(core, state: dict) -> list[str]:
     """Restore what ``OnboardCore(saved=...)`` does not: motor gains and the mass covariance.
 

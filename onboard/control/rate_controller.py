@@ -1,0 +1,48 @@
+"""The rate controller the core runs, built from the parameters.
+
+MRAC with the modification ARC_MOD selects (sec. 4.4.2), wrapped in composite adaptation
+(sec. 5.3.5) when ARC_CTRL = 2, and the torque bound of eq. 5.51 for its gains.  Rebuilt when one
+of their parameters changes; the MRAC (and its estimate) is kept across rebuilds.
+"""
+
+from __future__ import annotations
+
+from onboard.control.composite import CompositeMRAC
+from onboard.control.modifications import make_modification
+from onboard.estimation.angular_accel import AngularAccelerationKF
+from onboard.estimation.torque_bound import TorqueBound, TorqueCapacity
+
+GYRO_NOISE = 0.005  # rad/s, the gyro noise the angular-acceleration filter assumes (its R)
+
+
+def build_rate_controller(p: dict, mrac, current, allocator):
+    """(rate controller, modification, torque bound) for parameters ``p``; ``current`` is the
+    controller running now (a composite law with the same ARC_KF_LAG is updated, not rebuilt)."""
+    init = [p["ARC_JXX_INIT"], p["ARC_JYY_INIT"], p["ARC_JZZ_INIT"]] + [0.0] * (mrac.n_params - 3)
+    modification = make_modification(int(p["ARC_MOD"]), deadzone=p["ARC_DZ"], sigma=p["ARC_SIGMA"],
+                                      nominal=init, gamma=mrac.gamma, j_min=p["ARC_J_MIN"],
+                                      j_max=p["ARC_J_MAX"], n_params=mrac.n_params)
+    if int(p["ARC_CTRL"]) == 2:
+        lag = int(p["ARC_KF_LAG"])
+        if not isinstance(current, CompositeMRAC) or current.kf.lag != lag:
+            # By default (ARC_KF_LAG = 0) the angular acceleration comes from the causal filter:
+            # the instrumental-variable estimator is consistent without the fixed-lag smoother,
+            # the regression is not 20 samples late (composite scenario: tracking ratio 0.50
+            # against 0.59 with lag 20) and the smoother's backward pass (about 12 us a sample)
+            # is saved.  A new lag rebuilds the composite law (its RLS starts afresh).
+            rate_ctrl = CompositeMRAC(mrac, gamma_rls=p["ARC_GAMMA_RLS"], rls_r=2e-6,
+                                      kf=AngularAccelerationKF(r_meas=GYRO_NOISE * GYRO_NOISE, q_accel=300.0,
+                                                               lag=lag),
+                                      modification=modification)
+        else:
+            rate_ctrl = current
+            rate_ctrl.set_modification(modification)
+            rate_ctrl.set_gamma_rls(p["ARC_GAMMA_RLS"])
+    else:
+        rate_ctrl = mrac
+        mrac.modification = modification
+    j_lo = max(p["ARC_J_MIN"], 1e-9)
+    torque_bound = TorqueBound(mrac.k_gain, [max(g, 1e-9) for g in mrac.gamma], [j_lo] * 3,
+                               [max(p["ARC_J_MAX"], 2.0 * j_lo)] * 3, mrac.n_params,
+                               TorqueCapacity.from_allocator(allocator), sigma_j_inf=j_lo)
+    return rate_ctrl, modification, torque_bound

@@ -1,0 +1,126 @@
+"""The onboard's telemetry: its streams and their MAVLink encoding from the core's public state.
+
+``STREAMS_FAST`` (UDP/TCP) and ``STREAMS_SERIAL`` (a bounded link, which the scheduler slows
+further when even these do not fit, e.g. 9600 baud) are the stream periods; ``messages`` encodes
+one stream; ``MAV_SEVERITY`` maps the core's event severities to STATUSTEXT's.
+"""
+
+from __future__ import annotations
+
+import math
+
+from onboard.events import Severity
+from onboard.modes import flight_modes as flight
+from onboard.rotation import euler_from_quaternion
+from protocol.dialect import mavlink
+from protocol.telemetry import StreamSpec
+
+STREAMS_FAST = {
+    "HEARTBEAT": StreamSpec(mavlink.MAVLINK_MSG_ID_HEARTBEAT, 1.0, fixed=True),
+    "SYS_STATUS": StreamSpec(mavlink.MAVLINK_MSG_ID_SYS_STATUS, 0.5),
+    "ATTITUDE": StreamSpec(mavlink.MAVLINK_MSG_ID_ATTITUDE, 0.1),
+    "ARC_INERTIA": StreamSpec(mavlink.MAVLINK_MSG_ID_ARC_INERTIA, 0.1),
+    "ARC_MASS": StreamSpec(mavlink.MAVLINK_MSG_ID_ARC_MASS, 0.1),
+    "ARC_RATE_LOOP": StreamSpec(mavlink.MAVLINK_MSG_ID_ARC_RATE_LOOP, 0.04),
+    "ARC_MONITOR": StreamSpec(mavlink.MAVLINK_MSG_ID_ARC_MONITOR, 0.5),
+    "NAMED_VALUE_FLOAT": StreamSpec(mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, 0.5, frames=4),
+}
+STREAMS_SERIAL = {
+    "HEARTBEAT": StreamSpec(mavlink.MAVLINK_MSG_ID_HEARTBEAT, 1.0, fixed=True),
+    "SYS_STATUS": StreamSpec(mavlink.MAVLINK_MSG_ID_SYS_STATUS, 1.0),
+    "ATTITUDE": StreamSpec(mavlink.MAVLINK_MSG_ID_ATTITUDE, 0.2),
+    "ARC_INERTIA": StreamSpec(mavlink.MAVLINK_MSG_ID_ARC_INERTIA, 0.25),
+    "ARC_MASS": StreamSpec(mavlink.MAVLINK_MSG_ID_ARC_MASS, 0.5),
+    "ARC_RATE_LOOP": StreamSpec(mavlink.MAVLINK_MSG_ID_ARC_RATE_LOOP, 0.1),
+    "ARC_MONITOR": StreamSpec(mavlink.MAVLINK_MSG_ID_ARC_MONITOR, 1.0),
+    "NAMED_VALUE_FLOAT": StreamSpec(mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, 1.0, frames=4),
+}
+
+MAV_SEVERITY = {
+    Severity.WARNING: mavlink.MAV_SEVERITY_WARNING,
+    Severity.NOTICE: mavlink.MAV_SEVERITY_NOTICE,
+    Severity.INFO: mavlink.MAV_SEVERITY_INFO,
+}
+
+
+def messages(core, name: str, mav, t: float | None = None) -> list:
+    """The messages of stream ``name``, encoded with ``mav`` (time: ``t``, else the core's)."""
+    t = core.t if t is None else t
+    t_ms = int(t * 1000.0) & 0xFFFFFFFF
+    est = core.mrac.estimate
+    sup = core.supervisor
+    if name == "HEARTBEAT":
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if sup.armed:
+            base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        mav_type = mavlink.MAV_TYPE_HEXAROTOR if core.n_rotors == 6 else (
+            mavlink.MAV_TYPE_OCTOROTOR if core.n_rotors == 8 else mavlink.MAV_TYPE_QUADROTOR)
+        status = mavlink.MAV_STATE_ACTIVE if sup.flying else mavlink.MAV_STATE_STANDBY
+        return [mav.heartbeat_encode(mav_type, mavlink.MAV_AUTOPILOT_GENERIC, base, flight.MODE_NUMBER[sup.mode],
+                                     status)]
+    if name == "SYS_STATUS":
+        sensors = 0x7  # 3D gyro, accel, mag
+        return [mav.sys_status_encode(sensors, sensors, sensors, core.load_permille,
+                                      int(core.battery_voltage * 1000) & 0xFFFF,
+                                      int(core.battery_current * 100) if core.battery_current >= 0 else -1,
+                                      core.battery_remaining, 0, 0, 0, 0, 0, 0)]
+    if name == "ATTITUDE":
+        roll, pitch, yaw = euler_from_quaternion(core.quat)
+        p, q, r = core.gyro
+        return [mav.attitude_encode(t_ms, roll, pitch, yaw, p, q, r)]
+    if name == "ARC_INERTIA":
+        products = list(est[3:6]) if len(est) == 6 else [0.0, 0.0, 0.0]
+        exc = core.excitation
+        return [mav.arc_inertia_encode(t_ms, [_finite(x) for x in est[:3]], [_finite(x) for x in products],
+                                       [_finite(x) for x in exc.axis_excitation], exc.converged_mask,
+                                       0x7 if core.adapting else 0, int(core.params["ARC_CTRL"]),
+                                       int(core.params["ARC_MOD"]), core.mrac.n_params)]
+    if name == "ARC_MASS":
+        m = core.mass
+        flags = ((1 if core.mass_learning else 0) | (0 if core.mass_plausible or not core.mass_learned else 2)
+                 | (4 if core.mass_learned and core.mass_for_control() != m.mass else 0)
+                 | (8 if core.kn_calibration else 0))
+        kn = core.kn_estimate if core.kn_estimate is not None else m.kn
+        return [mav.arc_mass_encode(t_ms, _finite(m.mass), _finite(m.variance), kn, core.thrust_applied,
+                                    int(core.params["MASS_MODE"]), flags)]
+    if name == "ARC_RATE_LOOP":
+        return [mav.arc_rate_loop_encode(t_ms, list(core.rate_des), list(core.mrac.model_rate), list(core.gyro),
+                                         list(core.torque), core.thrust)]
+    if name == "ARC_MONITOR":
+        flags = ((32 if core.saturated else 0) | (0 if core.mass_plausible or not core.mass_learned else 8)
+                 | core.drift.flags)
+        bound, available = torque_bound_check(core)
+        if bound > available:
+            flags |= 16
+        return [mav.arc_monitor_encode(t_ms, flags, _finite(bound), _finite(available), 0.0, 0)]
+    if name == "NAMED_VALUE_FLOAT":
+        out = [mav.named_value_float_encode(t_ms, label.encode(), float(value))
+               for label, value in (("ARC_JXX", est[0]), ("ARC_JYY", est[1]), ("ARC_JZZ", est[2]))]
+        if core.mass_learned:
+            out.append(mav.named_value_float_encode(t_ms, b"ARC_MASS", float(core.mass.mass)))
+        return out
+    return []  # BATTERY_STATUS and anything else: not ours to send
+
+
+def torque_bound_check(core) -> tuple[float, float]:
+    """Eq. 5.51 from the current error, estimate and manoeuvre against the torque the rotors can
+    give at the current thrust: (bound, available) in Nm (telemetry rate, not per step)."""
+    e = core.rate_ctrl.error
+    eta1 = max(abs(x) for x in core.rate_des) if core.rate_des else 0.0
+    if core.supervisor.calibrating:
+        man = core.manoeuvre
+        eta1 = max(eta1, max(man.amplitude))
+        eta2 = max(2.0 * math.pi * a / per for a, per in zip(man.amplitude, man.period))
+    else:
+        eta2 = eta1 / core.params["ARC_REF_TAU"]
+    est = [max(x, 1e-9) if i < 3 else x for i, x in enumerate(core.mrac.estimate)]
+    try:
+        result = core.torque_bound.check(math.sqrt(sum(x * x for x in e)), est, eta1, eta2, core.thrust)
+    except (ValueError, ZeroDivisionError, OverflowError):
+        return 0.0, 0.0
+    return result.bound, result.available
+
+
+def _finite(value: float) -> float:
+    """Telemetry never carries inf/NaN: a degenerate estimate is sent as 0 (its flags say why)."""
+    return value if math.isfinite(value) else 0.0

@@ -1,0 +1,1 @@
+"""Readable reference versions of optimised code, importable by the tests."""
