@@ -12,8 +12,8 @@ One cycle per HIL_SENSOR, in phases (``on_sensor``):
 
     _accept_sample    time step, accelerometer, gyro (a repeated sample or a NaN gyro ends the cycle)
     _supervise        --auto, airborne, flight modes
-    _setpoint         w_des and collective thrust: test stand, ground, or attitude/altitude hold
-                      (take-off spool-up, lift-off mass, landing)
+    _setpoint         w_des and collective thrust: test stand, ground, or attitude hold
+                      (_attitude_setpoint) and altitude hold (take-off spool-up, lift-off mass, landing)
     _rate_control     adaptation gate, rate controller (MRAC | composite | P), monitors
     _actuate          allocation, motor-gain compensation -> controls[i] = n_cmd,i / n_max
     _feed_estimators  thrust applied, mass estimate (gated), kn calibration
@@ -264,7 +264,9 @@ class OnboardCore(VehicleState, Commanding):
 
     def _setpoint(self, dt: float, mode, armed: bool, airborne: bool) -> float:
         """w_des (``rate_des``) and the collective thrust [N] (returned): on the test stand the
-        manoeuvre at a fixed thrust, nothing on the ground, else attitude and altitude hold."""
+        manoeuvre at a fixed thrust, nothing on the ground; in flight the attitude hold and the
+        altitude hold (mass feed-forward), with a gentle spool-up on take-off until lift-off
+        (which measures the mass) and a reduced thrust near touchdown."""
         if self.test_stand and armed:
             sup = self.supervisor
             self.rate_des = self.manoeuvre.rates(sup.calibration_time(self.t)) if sup.calibrating else _ZERO3
@@ -275,7 +277,23 @@ class OnboardCore(VehicleState, Commanding):
             self.altitude_hold.reset()
             return 0.0
         self.rate_des = self._attitude_setpoint(dt)
-        return self._thrust_setpoint(dt, mode, airborne)
+        on_ground = not airborne
+        altitude = self.altitude
+        hold = self.altitude_hold
+        quat = self.quat
+        thrust = hold.update(-self.supervisor.altitude_sp, -altitude, -self.climb_rate, self.mass_for_control(),
+                             tilt_cosine_unit(quat[1], quat[2]), 0.0, 0.0, 0.0 if on_ground else dt)
+        if mode == _TAKEOFF and on_ground and not self.mass_learned:
+            # The mass is not known on the ground: spool up until lift-off, then the mass estimate
+            # (learning from the first airborne sample) takes over.
+            self.spool = min(self.spool + 0.25 * self.max_thrust * dt, hold.thrust_max)
+            thrust = self.spool
+        elif self.spool > 0.0:
+            self.plausibility.lifted_off(self.thrust_applied, self.accel[2], self.mass_learned)
+            self.spool = 0.0
+        if mode == _LANDING and altitude < 0.08 and self.climb_rate > -0.05:
+            thrust = min(thrust, 0.3 * self.max_thrust)
+        return thrust
 
     def _attitude_setpoint(self, dt: float):
         """w_des from the attitude hold: level at the held yaw, or the in-flight calibration
@@ -311,27 +329,6 @@ class OnboardCore(VehicleState, Commanding):
         rate_des = self.attitude_hold.update(quat, q_sp, ff)
         self._att_memo = (quat, q_sp, rate_des) if ff is _ZERO3 else _NO_MEMO
         return rate_des
-
-    def _thrust_setpoint(self, dt: float, mode, airborne: bool) -> float:
-        """Collective thrust from the altitude hold (mass feed-forward); on take-off a gentle
-        spool-up until lift-off, which measures the mass; near touchdown a reduced thrust."""
-        on_ground = not airborne
-        altitude = self.altitude
-        hold = self.altitude_hold
-        quat = self.quat
-        thrust = hold.update(-self.supervisor.altitude_sp, -altitude, -self.climb_rate, self.mass_for_control(),
-                             tilt_cosine_unit(quat[1], quat[2]), 0.0, 0.0, 0.0 if on_ground else dt)
-        if mode == _TAKEOFF and on_ground and not self.mass_learned:
-            # The mass is not known on the ground: spool up until lift-off, then the mass estimate
-            # (learning from the first airborne sample) takes over.
-            self.spool = min(self.spool + 0.25 * self.max_thrust * dt, hold.thrust_max)
-            thrust = self.spool
-        elif self.spool > 0.0:
-            self.plausibility.lifted_off(self.thrust_applied, self.accel[2], self.mass_learned)
-            self.spool = 0.0
-        if mode == _LANDING and altitude < 0.08 and self.climb_rate > -0.05:
-            thrust = min(thrust, 0.3 * self.max_thrust)
-        return thrust
 
     def _rate_control(self, dt: float, thrust: float, armed: bool, airborne: bool, speeds_meas):
         """Torque [Nm] (returned) from the rate controller; the adaptation runs while armed, above
