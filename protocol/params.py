@@ -105,6 +105,7 @@ PARAMS: tuple[ParamDef, ...] = (
     # Adaptive rate controller
     _real("ARC_K", 1.0, 0.0, 100.0, "Nm/(rad/s)", "Controller gain K of the MRAC control law (eq. 5.21)"),
     _real("ARC_GAMMA", 1.0, 0.0, 1000.0, "", "Adaptation gain Gamma of the adaptation law (eq. 5.20)"),
+    _real("ARC_NORM", 0.25, 0.0, 1.0, "", "Normalised adaptation: fraction of the adaptation loop's stability limit (K over the motor lag) the law may use whatever Gamma; 0 the thesis's plain law"),
     _int("ARC_CTRL", 1, 0, 2, "Rate controller", choices=((0, "P baseline"), (1, "MRAC"), (2, "composite"))),
     _real("ARC_THR_MIN", 0.5, 0.0, 1000.0, "N", "Adaptation thrust gate: no adaptation below this total thrust (sec. 5.4)"),
     _real("ARC_REF_TAU", 0.1, 0.005, 5.0, "s", "Time constant of the first-order rate reference model"),

@@ -34,6 +34,21 @@ Discrete time (docs/architecture.md sec. 6): the law runs at a fixed step dt.  T
 integrated with forward Euler, stable while roughly Gamma |F|^2 / K dt < 2; the reference model and
 the actuator model are integrated exactly.
 
+Normalised gradient (docs/adaptation.md).  Frozen at a regressor F, the error loop with the lag is
+J tau s^3 + J s^2 + K s + Gamma |F|^2 = 0 per axis, stable iff Gamma |F|^2 < K / tau (Routh; J
+cancels), and without lag damped by zeta = K / (2 sqrt(Gamma |F|^2 J)).  The plain law leaves
+Gamma |F|^2 to the user and the manoeuvre: in flight (tau = 0.05 s, K = 1) Gamma = 1.3 already sits
+at the limit.  With ``norm_margin`` c > 0 the step is divided by
+
+    m^2 = 1 + sum_c Gamma_c |F_f,c|^2 / kappa,   kappa = min(c K_min / (tau_m + dt), K_min^2 / J_up)
+
+(F_f,c the c-th column of the filtered regressor, J_up = 2 max_i J_hat_ii, the damping term left
+out while the estimate is not positive), so Gamma_eff |F|^2 < kappa for every Gamma: a larger
+Gamma learns faster where the excitation is weak and never pushes the loop past c times its limit.
+Each column counts as at least REGRESSOR_FLOOR (Gamma_eff <= kappa / (n phi_0^2)), and Gamma is
+read per unit of K (Gamma_c K_c / K_REF): both the slow pole Gamma |F|^2 / K and the limit scale
+with K.  c = 0 is the thesis's plain law, Gamma as given.
+
 Pure: plain floats in the per-step method, no clock, no I/O.  Modifications of the adaptation law
 (dead-zone, sigma, e-modification, projection: thesis sec. 4.4.2) plug in through ``modification``.
 """
@@ -43,6 +58,13 @@ from __future__ import annotations
 import math
 
 from onboard.control.reference_model import FirstOrderReference
+
+# phi_0 (rad/s^2): the normaliser counts every parameter's regressor as at least this large, so
+# Gamma_eff <= kappa / phi_0^2 however large Gamma: where the reference carries less excitation
+# than phi_0 the tracking error is mostly noise and unmodelled dynamics, not information.
+REGRESSOR_FLOOR = 1.0
+# The normalised law reads Gamma per unit of K (Nm/(rad/s)): at K = K_REF it is the thesis's Gamma.
+K_REF = 1.0
 
 
 class RateMRAC:
@@ -60,6 +82,7 @@ class RateMRAC:
         actuator_tau: float = 0.05,
         inertia0=None,
         n_params: int = 3,
+        norm_margin: float = 0.0,
     ) -> None:
         if n_params not in (3, 6):
             raise ValueError(f"n_params must be 3 or 6, got {n_params}")
@@ -69,6 +92,8 @@ class RateMRAC:
         self.actuator_tau = float(actuator_tau)
         self._act_dt = -1.0
         self._act_alpha = 1.0
+        self.set_norm_margin(norm_margin)
+        self.norm_scale = 1.0  # 1 / m^2 of the last adapting step
         self.estimate = [0.0] * n_params
         if inertia0 is not None:
             self.set_estimate(inertia0)
@@ -88,6 +113,42 @@ class RateMRAC:
                 raise ValueError(f"gains must be finite and >= 0, got {value}")
         self.k_gain = k
         self.gamma = [float(x) for x in g]
+        self._act_dt = -1.0  # recompute kappa and the gains the law uses
+
+    def set_norm_margin(self, margin: float) -> None:
+        """Fraction c of the adaptation loop's stability limit the normalised law may use; 0: plain law."""
+        if not (math.isfinite(margin) and 0.0 <= margin <= 1.0):
+            raise ValueError(f"normalisation margin must be within 0..1, got {margin}")
+        self.norm_margin = float(margin)
+        self._act_dt = -1.0
+
+    def _discretise(self, dt: float) -> None:
+        """Coefficients that depend on dt, tau_m and K only: the actuator model's pole and kappa's terms."""
+        self._act_dt = dt
+        tau = self.actuator_tau
+        self._act_alpha = 1.0 if tau <= 0.0 else 1.0 - math.exp(-dt / tau)
+        k_min = min(self.k_gain)
+        self._kappa_lag = self.norm_margin * k_min / (tau + dt)
+        self._kappa_damp = 0.5 * k_min * k_min  # / max J_hat_ii: K^2 / J_up with J_up = 2 max J_hat_ii
+        g = self.gamma
+        if self.norm_margin > 0.0:
+            # Gamma per unit of K: the slow pole Gamma |F|^2 / K and the limit c K / tau both scale
+            # with K, so a change of K keeps the learning speed and the margin.
+            k = self.k_gain
+            g = [g[c] * (k[c] if c < 3 else k_min) / K_REF for c in range(self.n_params)]
+        self._gamma_law = g
+        self._gamma_floor = REGRESSOR_FLOOR * REGRESSOR_FLOOR * sum(g)
+
+    def rate_bound(self, estimate=None) -> float:
+        """kappa (1/s^2 times kg m^2 ... in Nm/(rad/s)/s): the bound on Gamma_eff |F|^2, inf if not normalised."""
+        if self.norm_margin <= 0.0 or self._act_dt <= 0.0:
+            return math.inf
+        j = self.estimate if estimate is None else estimate
+        kap = self._kappa_lag
+        jm = max(j[0], j[1], j[2])
+        if jm > 0.0 and self._kappa_damp / jm < kap:
+            kap = self._kappa_damp / jm
+        return kap
 
     def set_estimate(self, values) -> None:
         values = [float(v) for v in values]
@@ -137,8 +198,7 @@ class RateMRAC:
         f6 = -q * p
         f7 = p * q
         if dt != self._act_dt:
-            self._act_dt = dt
-            self._act_alpha = 1.0 if self.actuator_tau <= 0.0 else 1.0 - math.exp(-dt / self.actuator_tau)
+            self._discretise(dt)
         beta = self._act_alpha
         wm = self.model_rate
         if beta >= 1.0:
@@ -173,10 +233,25 @@ class RateMRAC:
 
         # Adaptation law eq. 5.20 on the filtered regressor, forward Euler.
         if adapt:
-            g = self.gamma
+            g = self._gamma_law
             s0 = -g[0] * (g0 * ex + g3 * ey + g6 * ez) * dt
             s1 = -g[1] * (g1 * ex + g4 * ey + g7 * ez) * dt
             s2 = -g[2] * (g2 * ex + g5 * ey + g8 * ez) * dt
+            kap = self._kappa_lag
+            if kap > 0.0:
+                # Normalised gradient: Gamma_eff |F_f|^2 < kappa (module docstring).
+                jm = j0 if j0 > j1 else j1
+                if j2 > jm:
+                    jm = j2
+                if jm > 0.0 and self._kappa_damp < kap * jm:
+                    kap = self._kappa_damp / jm
+                n2 = (g[0] * (g0 * g0 + g3 * g3 + g6 * g6) + g[1] * (g1 * g1 + g4 * g4 + g7 * g7)
+                      + g[2] * (g2 * g2 + g5 * g5 + g8 * g8) + self._gamma_floor)
+                m = kap / (kap + n2)
+                self.norm_scale = m
+                s0 *= m
+                s1 *= m
+                s2 *= m
             if self.modification is None:
                 j[0] = j0 + s0
                 j[1] = j1 + s1
@@ -206,8 +281,7 @@ class RateMRAC:
 
         # Actuator model G: w_m = G w_ref and F_f = G F (exact discretisation; identity if tau_m = 0).
         if dt != self._act_dt:
-            self._act_dt = dt
-            self._act_alpha = 1.0 if self.actuator_tau <= 0.0 else 1.0 - math.exp(-dt / self.actuator_tau)
+            self._discretise(dt)
         beta = self._act_alpha
         wm = self.model_rate
         if beta >= 1.0:
@@ -238,11 +312,18 @@ class RateMRAC:
 
         # Adaptation law eq. 5.20 on the filtered regressor, forward Euler.
         if adapt:
-            g = self.gamma
+            g = self._gamma_law
             step = [
                 -g[c] * (ff[c] * ex + ff[n + c] * ey + ff[2 * n + c] * ez) * dt
                 for c in range(n)
             ]
+            if self._kappa_lag > 0.0:
+                kap = self.rate_bound(j)
+                n2 = self._gamma_floor + sum(
+                    g[c] * (ff[c] * ff[c] + ff[n + c] * ff[n + c] + ff[2 * n + c] * ff[2 * n + c]) for c in range(n))
+                m = kap / (kap + n2)
+                self.norm_scale = m
+                step = [x * m for x in step]
             if self.modification is None:
                 for c in range(n):
                     j[c] += step[c]
