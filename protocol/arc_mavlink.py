@@ -444,6 +444,20 @@ enums["ARC_MONITOR_FLAG"][128] = EnumEntry("ARC_MONITOR_FLAG_VEHICLE_LINK_LOST",
 ARC_MONITOR_FLAG_ENUM_END = 129
 enums["ARC_MONITOR_FLAG"][129] = EnumEntry("ARC_MONITOR_FLAG_ENUM_END", """""")
 
+# ARC_INERTIA_FLAG
+enums["ARC_INERTIA_FLAG"] = Enum()
+enums["ARC_INERTIA_FLAG"].bitmask = True
+ARC_INERTIA_FLAG_FROZEN_BY_MONITOR = 1
+enums["ARC_INERTIA_FLAG"][1] = EnumEntry("ARC_INERTIA_FLAG_FROZEN_BY_MONITOR", """Adaptation frozen by the drift/bursting monitor (ARC_MON 2); resumes by itself when a new excitation starts while the vehicle tracks well, or on the calibration or reset-estimates command.""")
+ARC_INERTIA_FLAG_IMPLAUSIBLE = 2
+enums["ARC_INERTIA_FLAG"][2] = EnumEntry("ARC_INERTIA_FLAG_IMPLAUSIBLE", """Some principal moment is not physical: not positive, outside ARC_J_MIN..ARC_J_MAX, or larger than the sum of the other two.""")
+ARC_INERTIA_FLAG_ZERO = 4
+enums["ARC_INERTIA_FLAG"][4] = EnumEntry("ARC_INERTIA_FLAG_ZERO", """The principal moments are all zero: the rate loop runs on the feedback alone (tau = -K e).""")
+ARC_INERTIA_FLAG_STOPPED_BY_USER = 8
+enums["ARC_INERTIA_FLAG"][8] = EnumEntry("ARC_INERTIA_FLAG_STOPPED_BY_USER", """Adaptation is off by the user's choice (P baseline controller).""")
+ARC_INERTIA_FLAG_ENUM_END = 9
+enums["ARC_INERTIA_FLAG"][9] = EnumEntry("ARC_INERTIA_FLAG_ENUM_END", """""")
+
 # MAV_CMD
 enums["MAV_CMD"] = Enum()
 enums["MAV_CMD"].bitmask = False
@@ -6705,22 +6719,22 @@ class MAVLink_arc_inertia_message(MAVLink_message):
 
     id = MAVLINK_MSG_ID_ARC_INERTIA
     msgname = "ARC_INERTIA"
-    fieldnames = ["time_boot_ms", "inertia", "products", "excitation", "converged", "adapting", "controller", "modification", "param_count"]
-    ordered_fieldnames = ["time_boot_ms", "inertia", "products", "excitation", "converged", "adapting", "controller", "modification", "param_count"]
-    fieldtypes = ["uint32_t", "float", "float", "float", "uint8_t", "uint8_t", "uint8_t", "uint8_t", "uint8_t"]
-    fielddisplays_by_name: Dict[str, str] = {"converged": "bitmask", "adapting": "bitmask"}
-    fieldenums_by_name: Dict[str, str] = {"converged": "ARC_AXIS", "adapting": "ARC_AXIS", "controller": "ARC_CONTROLLER", "modification": "ARC_MODIFICATION"}
+    fieldnames = ["time_boot_ms", "inertia", "products", "excitation", "converged", "adapting", "controller", "modification", "param_count", "flags", "physical"]
+    ordered_fieldnames = ["time_boot_ms", "inertia", "products", "excitation", "converged", "adapting", "controller", "modification", "param_count", "flags", "physical"]
+    fieldtypes = ["uint32_t", "float", "float", "float", "uint8_t", "uint8_t", "uint8_t", "uint8_t", "uint8_t", "uint8_t", "uint8_t"]
+    fielddisplays_by_name: Dict[str, str] = {"converged": "bitmask", "adapting": "bitmask", "flags": "bitmask", "physical": "bitmask"}
+    fieldenums_by_name: Dict[str, str] = {"converged": "ARC_AXIS", "adapting": "ARC_AXIS", "controller": "ARC_CONTROLLER", "modification": "ARC_MODIFICATION", "flags": "ARC_INERTIA_FLAG", "physical": "ARC_AXIS"}
     fieldunits_by_name: Dict[str, str] = {"time_boot_ms": "ms", "inertia": "kg.m^2", "products": "kg.m^2"}
-    native_format = bytearray(b"<IfffBBBBB")
-    orders = [0, 1, 2, 3, 4, 5, 6, 7, 8]
-    lengths = [1, 3, 3, 3, 1, 1, 1, 1, 1]
-    array_lengths = [0, 3, 3, 3, 0, 0, 0, 0, 0]
+    native_format = bytearray(b"<IfffBBBBBBB")
+    orders = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10]
+    lengths = [1, 3, 3, 3, 1, 1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 3, 3, 3, 0, 0, 0, 0, 0, 0, 0]
     crc_extra = 36
-    unpacker = struct.Struct("<I3f3f3fBBBBB")
+    unpacker = struct.Struct("<I3f3f3fBBBBBBB")
     instance_field = None
     instance_offset = -1
 
-    def __init__(self, time_boot_ms: int, inertia: Sequence[float], products: Sequence[float], excitation: Sequence[float], converged: int, adapting: int, controller: int, modification: int, param_count: int):
+    def __init__(self, time_boot_ms: int, inertia: Sequence[float], products: Sequence[float], excitation: Sequence[float], converged: int, adapting: int, controller: int, modification: int, param_count: int, flags: int = 0, physical: int = 0):
         MAVLink_message.__init__(self, MAVLink_arc_inertia_message.id, MAVLink_arc_inertia_message.msgname)
         self._fieldnames = MAVLink_arc_inertia_message.fieldnames
         self._instance_field = MAVLink_arc_inertia_message.instance_field
@@ -6734,9 +6748,11 @@ class MAVLink_arc_inertia_message(MAVLink_message):
         self.controller = controller
         self.modification = modification
         self.param_count = param_count
+        self.flags = flags
+        self.physical = physical
 
     def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
-        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_boot_ms, self.inertia[0], self.inertia[1], self.inertia[2], self.products[0], self.products[1], self.products[2], self.excitation[0], self.excitation[1], self.excitation[2], self.converged, self.adapting, self.controller, self.modification, self.param_count), force_mavlink1=force_mavlink1)
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_boot_ms, self.inertia[0], self.inertia[1], self.inertia[2], self.products[0], self.products[1], self.products[2], self.excitation[0], self.excitation[1], self.excitation[2], self.converged, self.adapting, self.controller, self.modification, self.param_count, self.flags, self.physical), force_mavlink1=force_mavlink1)
 
 
 # Define name on the class for backwards compatibility (it is now msgname).
@@ -17594,7 +17610,7 @@ class MAVLink(object):
         """
         self.send(self.esc_status_encode(index, time_usec, rpm, voltage, current), force_mavlink1=force_mavlink1)
 
-    def arc_inertia_encode(self, time_boot_ms: int, inertia: Sequence[float], products: Sequence[float], excitation: Sequence[float], converged: int, adapting: int, controller: int, modification: int, param_count: int) -> MAVLink_arc_inertia_message:
+    def arc_inertia_encode(self, time_boot_ms: int, inertia: Sequence[float], products: Sequence[float], excitation: Sequence[float], converged: int, adapting: int, controller: int, modification: int, param_count: int, flags: int = 0, physical: int = 0) -> MAVLink_arc_inertia_message:
         """
         Inertia estimate of the adaptive rate controller (the adapted
         parameter vector of eq. 5.20).
@@ -17608,11 +17624,13 @@ class MAVLink(object):
         controller                : Rate controller in charge. (type:uint8_t, values:ARC_CONTROLLER)
         modification              : Robustness modification of the adaptation law. (type:uint8_t, values:ARC_MODIFICATION)
         param_count               : Number of adapted inertia parameters: 3 (diagonal) or 6 (full tensor). (type:uint8_t)
+        flags                     : State of the estimate: frozen by a monitor, implausible, zero, stopped by the user. (type:uint8_t, values:ARC_INERTIA_FLAG)
+        physical                  : Axes whose principal moment is physical (positive, within ARC_J_MIN..ARC_J_MAX, triangle inequality). (type:uint8_t, values:ARC_AXIS)
 
         """
-        return MAVLink_arc_inertia_message(time_boot_ms, inertia, products, excitation, converged, adapting, controller, modification, param_count)
+        return MAVLink_arc_inertia_message(time_boot_ms, inertia, products, excitation, converged, adapting, controller, modification, param_count, flags, physical)
 
-    def arc_inertia_send(self, time_boot_ms: int, inertia: Sequence[float], products: Sequence[float], excitation: Sequence[float], converged: int, adapting: int, controller: int, modification: int, param_count: int, force_mavlink1: bool = False) -> None:
+    def arc_inertia_send(self, time_boot_ms: int, inertia: Sequence[float], products: Sequence[float], excitation: Sequence[float], converged: int, adapting: int, controller: int, modification: int, param_count: int, flags: int = 0, physical: int = 0, force_mavlink1: bool = False) -> None:
         """
         Inertia estimate of the adaptive rate controller (the adapted
         parameter vector of eq. 5.20).
@@ -17626,9 +17644,11 @@ class MAVLink(object):
         controller                : Rate controller in charge. (type:uint8_t, values:ARC_CONTROLLER)
         modification              : Robustness modification of the adaptation law. (type:uint8_t, values:ARC_MODIFICATION)
         param_count               : Number of adapted inertia parameters: 3 (diagonal) or 6 (full tensor). (type:uint8_t)
+        flags                     : State of the estimate: frozen by a monitor, implausible, zero, stopped by the user. (type:uint8_t, values:ARC_INERTIA_FLAG)
+        physical                  : Axes whose principal moment is physical (positive, within ARC_J_MIN..ARC_J_MAX, triangle inequality). (type:uint8_t, values:ARC_AXIS)
 
         """
-        self.send(self.arc_inertia_encode(time_boot_ms, inertia, products, excitation, converged, adapting, controller, modification, param_count), force_mavlink1=force_mavlink1)
+        self.send(self.arc_inertia_encode(time_boot_ms, inertia, products, excitation, converged, adapting, controller, modification, param_count, flags, physical), force_mavlink1=force_mavlink1)
 
     def arc_mass_encode(self, time_boot_ms: int, mass: float, variance: float, kn_estimate: float, thrust: float, mode: int, flags: int) -> MAVLink_arc_mass_message:
         """

@@ -25,7 +25,14 @@ was known good, so the caller can restore it before the burst grows:
   the scenario allows; gyro noise is two orders of magnitude smaller).  The tests are armed after ``arm_time`` s (default
   2 mid_tau) or as soon as some estimate has converged.
 * ADAPTATION_FROZEN (= 4): set together with either; latched until ``release()`` (e.g. on the
-  GCS's "reset estimates" or "calibrate" command) or ``reset()``.
+  GCS's "reset estimates" or "calibrate" command) or ``reset()``, or until the way back below.
+
+The way back (``auto_release``): a frozen monitor releases itself when a new excitation starts
+(some parameter's ``excited`` flag rises after the trip, e.g. the next axis of the calibration
+manoeuvre, or the next manoeuvre flown) while the tracking error is below ``error_floor`` (the
+mid RMS, the test bursting uses), at least ``release_after`` s after the trip: the restored
+estimate is then tracking well under fresh information, so adaptation may run again.  ``resumed``
+is True on the update that released.
 
 The estimate to restore (``restore_estimate``): per parameter the last converged value if there is
 one (``ExcitationMonitor.converged_estimate``); else, on a DRIFT trip, for an unexcited parameter
@@ -64,7 +71,8 @@ class DriftMonitor:
                  fast_tau: float = 0.05, mid_tau: float = 2.0, slow_tau: float = 30.0, ratio: float = 1.3,
                  error_floor: float = 0.1, error_limit: float = 0.8, arm_time: float | None = None,
                  snapshot_s: float = 2.0, history_s: float = 60.0,
-                 check_drift: bool = True, check_bursting: bool = True) -> None:
+                 check_drift: bool = True, check_bursting: bool = True, auto_release: bool = True,
+                 release_after: float = 1.0) -> None:
         if n_params not in (3, 6):
             raise ValueError(f"n_params must be 3 or 6, got {n_params}")
         if arm_time is None:
@@ -91,6 +99,8 @@ class DriftMonitor:
         self._n_snap = max(1, int(round(history_s / snapshot_s)))
         self.check_drift = bool(check_drift)
         self.check_bursting = bool(check_bursting)
+        self.auto_release = bool(auto_release)
+        self.release_after = float(release_after)
         self._dt = -1.0
         self._a = (0.0, 0.0, 0.0)
         self.reset()
@@ -103,6 +113,8 @@ class DriftMonitor:
         self.error_norm = 0.0
         self._snapshots = deque(maxlen=self._n_snap)
         self._next_snapshot = 0.0
+        self._was_excited = None
+        self.resumed = False
         self.release()
 
     def release(self) -> None:
@@ -114,6 +126,7 @@ class DriftMonitor:
         self.trip_time = None
         self._held = None            # value while unexcited, per parameter
         self._initial = None         # the estimate at the first update since: the prior to fall back on
+        self._new_excitation = False  # an excitation started since the trip
 
     @property
     def fast_rms(self) -> float:
@@ -148,7 +161,17 @@ class DriftMonitor:
         self._w_mid += (1.0 - self._w_mid) * am
         self._w_slow += (1.0 - self._w_slow) * asl
         n = self.n_params
+        self.resumed = False
+        was = self._was_excited
+        rising = was is not None and any(excited[c] and not was[c] for c in range(n))
+        self._was_excited = [bool(x) for x in excited[:n]]
         if self.frozen:
+            if rising and self.time - self.trip_time >= self.release_after:
+                self._new_excitation = True
+            if (self.auto_release and self._new_excitation
+                    and self._mid / self._w_mid <= self.error_floor * self.error_floor):
+                self.release()
+                self.resumed = True
             return False
         mid = self._mid / self._w_mid
         slow = self._slow / self._w_slow

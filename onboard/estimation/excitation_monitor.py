@@ -39,6 +39,13 @@ The estimate counts as converged when, inside the current stretch, its parameter
 stayed within the band since, for ``hold`` seconds.  ``converged_estimate`` keeps the last value
 of each parameter while it counted as converged (what the drift monitor restores).
 
+"Converged" means a physical estimate learnt under excitation: the rule above, and the principal
+moment is positive, within ``j_min``..``j_max`` (ARC_J_MIN..ARC_J_MAX) and no larger than the sum of
+the other two (the triangle inequality of a rigid body; checked against the axes whose estimate is
+positive, so an axis not yet learnt does not veto the others); a non-physical value restarts its
+stretch.  While ``suspended`` (adaptation frozen by the drift monitor) nothing converges: a frozen
+estimate stays in its band without having learnt anything.
+
 Which signals: the law uses the reference model's rate and acceleration in place of w_des and
 w_dot_des (fig. 5.2), so the caller passes those (RateMRAC.ref_rate and its reference's accel);
 they are noise-free, so the measure does not rise with gyro noise.
@@ -99,7 +106,8 @@ class ExcitationMonitor:
     """
 
     def __init__(self, n_params: int = 3, window: float = 5.0, block: float = 0.1, threshold: float = 0.5,
-                 band: float = 0.02, hold: float = 3.0, abs_floor: float = 1e-7, full: bool = False) -> None:
+                 band: float = 0.02, hold: float = 3.0, abs_floor: float = 1e-7, full: bool = False,
+                 j_min: float = 0.0, j_max: float = math.inf) -> None:
         if n_params not in (3, 6):
             raise ValueError(f"n_params must be 3 or 6, got {n_params}")
         if not (block > 0.0 and window >= block):
@@ -115,6 +123,8 @@ class ExcitationMonitor:
         self.hold = float(hold)
         self.abs_floor = float(abs_floor)
         self.full = bool(full)
+        self.set_bounds(j_min, j_max)
+        self.suspended = False
         self._n_blocks = max(1, int(round(window / block)))
         n_sums = n_params * (n_params + 1) // 2 if full else n_params
         self._n_sums = n_sums
@@ -136,6 +146,30 @@ class ExcitationMonitor:
         self.converged = [False] * n
         self.ever_converged = [False] * n
         self.converged_estimate = [None] * n
+
+    def set_bounds(self, j_min: float, j_max: float) -> None:
+        """The physical range of a principal moment (kg m^2): ARC_J_MIN..ARC_J_MAX."""
+        self.j_min = float(j_min)
+        self.j_max = float(j_max)
+
+    def physical(self, estimate) -> list[bool]:
+        """Per principal moment: positive, within j_min..j_max, at most the sum of the other two
+        positive ones (see the module docstring)."""
+        j = estimate
+        out = []
+        for c in range(3):
+            v = j[c]
+            ok = v > 0.0 and self.j_min <= v <= self.j_max
+            a, b = j[(c + 1) % 3], j[(c + 2) % 3]
+            if ok and a > 0.0 and b > 0.0 and v > a + b:
+                ok = False
+            out.append(ok)
+        return out
+
+    def physical_mask(self, estimate) -> int:
+        """ARC_AXIS bits of the principal moments that are physical (``physical``)."""
+        ok = self.physical(estimate)
+        return (1 if ok[0] else 0) | (2 if ok[1] else 0) | (4 if ok[2] else 0)
 
     # ------------------------------------------------------------------------ per step
     def update(self, wx, wy, wz, ax, ay, az, estimate, dt) -> None:
@@ -244,13 +278,19 @@ class ExcitationMonitor:
         t_exc = self._t_exc
         converged = self.converged
         diag_scale = max(abs(anchor[0]), abs(anchor[1]), abs(anchor[2]))
+        phys = self.physical(estimate)
+        all_phys = phys[0] and phys[1] and phys[2]
+        suspended = self.suspended
         for c in range(n):
             a = anchor[c]
             v = estimate[c]
             scale = abs(a) if c < 3 else diag_scale
             if scale < floor:
                 scale = floor
-            if abs(v - a) > band * scale or v != v:
+            if suspended:
+                converged[c] = False
+                continue
+            if abs(v - a) > band * scale or v != v or not (phys[c] if c < 3 else all_phys):
                 anchor[c] = v
                 self._stretch_start[c] = now
                 t_exc[c] = now if excited[c] else None

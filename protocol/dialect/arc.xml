@@ -100,6 +100,21 @@
         <description>No sensor data on the vehicle link.</description>
       </entry>
     </enum>
+    <enum name="ARC_INERTIA_FLAG" bitmask="true">
+      <description>State of the inertia estimate (ARC_INERTIA.flags).</description>
+      <entry value="1" name="ARC_INERTIA_FLAG_FROZEN_BY_MONITOR">
+        <description>Adaptation frozen by the drift/bursting monitor (ARC_MON 2); resumes by itself when a new excitation starts while the vehicle tracks well, or on the calibration or reset-estimates command.</description>
+      </entry>
+      <entry value="2" name="ARC_INERTIA_FLAG_IMPLAUSIBLE">
+        <description>Some principal moment is not physical: not positive, outside ARC_J_MIN..ARC_J_MAX, or larger than the sum of the other two.</description>
+      </entry>
+      <entry value="4" name="ARC_INERTIA_FLAG_ZERO">
+        <description>The principal moments are all zero: the rate loop runs on the feedback alone (tau = -K e).</description>
+      </entry>
+      <entry value="8" name="ARC_INERTIA_FLAG_STOPPED_BY_USER">
+        <description>Adaptation is off by the user's choice (P baseline controller).</description>
+      </entry>
+    </enum>
     <enum name="MAV_CMD">
       <description>ARC's own commands (COMMAND_LONG), ids 46100-46109.</description>
       <entry value="46100" name="MAV_CMD_ARC_KN_CALIBRATE" hasLocation="false" isDestination="false">
@@ -154,6 +169,9 @@
       <field type="uint8_t" name="controller" enum="ARC_CONTROLLER">Rate controller in charge.</field>
       <field type="uint8_t" name="modification" enum="ARC_MODIFICATION">Robustness modification of the adaptation law.</field>
       <field type="uint8_t" name="param_count">Number of adapted inertia parameters: 3 (diagonal) or 6 (full tensor).</field>
+      <extensions/>
+      <field type="uint8_t" name="flags" enum="ARC_INERTIA_FLAG" display="bitmask">State of the estimate: frozen by a monitor, implausible, zero, stopped by the user.</field>
+      <field type="uint8_t" name="physical" enum="ARC_AXIS" display="bitmask">Axes whose principal moment is physical (positive, within ARC_J_MIN..ARC_J_MAX, triangle inequality).</field>
     </message>
     <message id="46001" name="ARC_MASS">
       <description>Mass estimate (recursive least squares, thesis ch. 6).</description>
