@@ -85,7 +85,8 @@ class OnboardCore(VehicleState, Commanding):
 
         # Algorithms.
         self.mrac = RateMRAC(k_gain=p["ARC_K"], gamma=p["ARC_GAMMA"], ref_tau=p["ARC_REF_TAU"],
-                             actuator_tau=p["ARC_MOT_TAU"], n_params=int(p["ARC_PARAMS"]))
+                             actuator_tau=p["ARC_MOT_TAU"], n_params=int(p["ARC_PARAMS"]),
+                             norm_margin=p["ARC_NORM"])
         init = [p["ARC_JXX_INIT"], p["ARC_JYY_INIT"], p["ARC_JZZ_INIT"]]
         if saved and saved.get("inertia") and not any(init):
             self.mrac.set_estimate(saved["inertia"][: self.mrac.n_params] if len(saved["inertia"]) >= self.mrac.n_params
@@ -96,7 +97,7 @@ class OnboardCore(VehicleState, Commanding):
         self.rate_ctrl = self.mrac
         self._build_rate_controller()
         n = self.mrac.n_params
-        self.excitation = ExcitationMonitor(n)
+        self.excitation = ExcitationMonitor(n, j_min=p["ARC_J_MIN"], j_max=p["ARC_J_MAX"])
         self.excitation_hold = ExcitationHold()
         self.drift = DriftMonitor(n)
         self.monitor_trips = 0
@@ -170,6 +171,7 @@ class OnboardCore(VehicleState, Commanding):
                       "ARC_KF_LAG"):
             self.ctrl_kind = int(p["ARC_CTRL"])
             self._build_rate_controller()
+            self.excitation.set_bounds(p["ARC_J_MIN"], p["ARC_J_MAX"])
         elif name == "ARC_MON":
             self.monitor_mode = int(value)
         elif name == "ARC_THR_MIN":
@@ -179,6 +181,8 @@ class OnboardCore(VehicleState, Commanding):
         elif name == "ARC_MOT_TAU":
             self.motor_tau = value
             self.mrac.set_actuator_tau(value)
+        elif name == "ARC_NORM":
+            self.mrac.set_norm_margin(value)
         elif name == "ARC_P_RATE":
             self.baseline.set_gains(value)
         elif name == "ARC_ATT_P":
@@ -435,6 +439,7 @@ class OnboardCore(VehicleState, Commanding):
         ctrl = self.rate_ctrl
         ref = ctrl.reference
         exc = self.excitation
+        exc.suspended = mode == 2 and self.drift.frozen  # a frozen estimate has not converged
         exc.evaluate(ctrl.estimate)
         acc = self._mon_acc
         dt = acc[0]
@@ -444,7 +449,10 @@ class OnboardCore(VehicleState, Commanding):
         if mode == 0:
             return
         excited = self.excitation_hold.excited(self.t, ref.accel_x, ref.accel_y, ref.accel_z, exc.excited)
-        if self.drift.update(ctrl.estimate, rms_x, rms_y, rms_z, excited, exc.converged_estimate, dt):
+        tripped = self.drift.update(ctrl.estimate, rms_x, rms_y, rms_z, excited, exc.converged_estimate, dt)
+        if self.drift.resumed and mode == 2:
+            self.statustext(_NOTICE, "ARC: adaptation resumed: new excitation, tracking well")
+        if tripped:
             e = ctrl.error
             self.monitor_trips += 1
             self.monitor_trip_t = self.t
@@ -455,6 +463,29 @@ class OnboardCore(VehicleState, Commanding):
             action = "adaptation frozen, estimate restored" if mode == 2 else "warning only (ARC_MON=1)"
             self.statustext(_WARNING, f"ARC: {self.drift.reason}"[:50])
             self.statustext(_WARNING, f"ARC: {action}")
+            if mode == 2:
+                self.statustext(_WARNING, self.frozen_notice())
+
+    def frozen_notice(self):
+        """While the monitor holds adaptation frozen (ARC_MON 2): what it means and the way out, for
+        the node to repeat; None otherwise."""
+        if not (self.drift.frozen and int(self.params["ARC_MON"]) == 2):
+            return None
+        if self.inertia_flags() & 2:
+            return "ARC: frozen on implausible inertia: calibrate"
+        return "ARC: adaptation frozen; resumes on excitation"
+
+    def inertia_flags(self) -> int:
+        """ARC_INERTIA.flags (ARC_INERTIA_FLAG): 1 frozen by a monitor, 2 implausible, 4 zero, 8 stopped."""
+        est = self.mrac.estimate
+        flags = 1 if self.drift.frozen and int(self.params["ARC_MON"]) == 2 else 0
+        if self.excitation.physical_mask(est) != 7:
+            flags |= 2
+        if est[0] == 0.0 and est[1] == 0.0 and est[2] == 0.0:
+            flags |= 4
+        if int(self.params["ARC_CTRL"]) == 0:
+            flags |= 8
+        return flags
 
     def _check_mass(self) -> None:
         """The plausibility check of the mass estimate (ch. 6, case II); what it reports, said once."""

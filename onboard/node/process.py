@@ -44,6 +44,7 @@ from protocol.telemetry import TelemetryScheduler, TokenBucket
 
 LOCKSTEP_FLAG = 1
 SAVE_PERIOD_S = 5.0        # vehicle time between state saves while running
+FROZEN_NOTICE_S = 10.0  # s between repeats of the frozen-adaptation STATUSTEXT
 GCS_SERVICE_EVERY = 10     # cycles: the GCS gets at least one message's service this often
 ANSWER_TEXTS_PER_S = 5.0   # STATUSTEXTs explaining refusals (PARAM_ERROR/COMMAND_ACK reasons), at most:
 ANSWER_TEXTS_BURST = 20.0  # a flood of bad requests must not become a flood of text
@@ -147,6 +148,8 @@ class OnboardNode(GcsService):
         self.last_save_t = 0.0
         self._deferred: list = []     # messages a command handler wants sent after its ACK
         self._statustext_id = 0
+        self._frozen_notice_t = 0.0   # vehicle time of the next check for the frozen-adaptation notice
+        self._frozen_seen = False
         self.gcs_messages = 0
         self.gcs_bad = 0
         self.gcs_errors = 0
@@ -205,6 +208,12 @@ class OnboardNode(GcsService):
                 severity, text = core.outbox.pop(0)
                 self.statustext(MAV_SEVERITY[severity], text)
         t = core.t
+        if t >= self._frozen_notice_t:  # while a monitor holds adaptation frozen, say so every 10 s
+            text = core.frozen_notice()
+            if text is not None and self._frozen_seen:  # (the core said it at the trip itself)
+                self.statustext(mavlink.MAV_SEVERITY_WARNING, text)
+            self._frozen_seen = text is not None
+            self._frozen_notice_t = t + (FROZEN_NOTICE_S if text is not None else 1.0)
         telemetry = self.telemetry
         if telemetry is not None:
             due = telemetry.due(t)

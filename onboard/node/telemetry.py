@@ -74,7 +74,8 @@ def messages(core, name: str, mav, t: float | None = None) -> list:
         return [mav.arc_inertia_encode(t_ms, [_finite(x) for x in est[:3]], [_finite(x) for x in products],
                                        [_finite(x) for x in exc.axis_excitation], exc.converged_mask,
                                        0x7 if core.adapting else 0, int(core.params["ARC_CTRL"]),
-                                       int(core.params["ARC_MOD"]), core.mrac.n_params)]
+                                       int(core.params["ARC_MOD"]), core.mrac.n_params,
+                                       core.inertia_flags(), exc.physical_mask(est))]
     if name == "ARC_MASS":
         m = core.mass
         flags = ((1 if core.mass_learning else 0) | (0 if core.mass_plausible or not core.mass_learned else 2)
