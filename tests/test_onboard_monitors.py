@@ -439,3 +439,58 @@ def test_kalman_rejects_nan_samples():
     before = (list(kf.rate), list(kf.accel), list(kf.P))
     assert not kf.update(float("nan"), 0.0, 0.0, 1e-3)
     assert (list(kf.rate), list(kf.accel), list(kf.P)) == before
+
+
+# ---------------------------------------------------------------- the way back and "converged"
+
+def test_a_frozen_monitor_releases_itself_on_a_new_excitation_while_tracking_well():
+    from onboard.estimation.drift_monitor import DriftMonitor
+    mon = DriftMonitor(3)
+    est = [5.6e-3, 5.6e-3, 8.9e-3]
+    dt = 0.004
+    # GIVEN an armed monitor that trips on a drift of Jzz while yaw is not excited
+    for _ in range(int(5.0 / dt)):
+        mon.update(est, 0.01, 0.01, 0.01, [True, False, False], [None] * 3, dt)
+    assert not mon.frozen
+    assert mon.update([5.6e-3, 5.6e-3, 9.9e-3], 0.01, 0.01, 0.01, [True, False, False], [None] * 3, dt)
+    assert mon.frozen
+    # WHEN the same excitation goes on (no new window), it stays frozen
+    for _ in range(int(2.0 / dt)):
+        mon.update(est, 0.01, 0.01, 0.01, [True, False, False], [None] * 3, dt)
+    assert mon.frozen
+    # THEN a new excitation (pitch starts) with a small tracking error releases it
+    mon.update(est, 0.01, 0.01, 0.01, [True, True, False], [None] * 3, dt)
+    assert not mon.frozen and mon.resumed
+
+
+def test_a_frozen_monitor_stays_frozen_while_the_error_is_large():
+    from onboard.estimation.drift_monitor import DriftMonitor
+    mon = DriftMonitor(3)
+    est = [5.6e-3, 5.6e-3, 8.9e-3]
+    dt = 0.004
+    for _ in range(int(5.0 / dt)):
+        mon.update(est, 0.01, 0.01, 0.01, [False] * 3, [None] * 3, dt)
+    assert mon.update(est, 0.9, 0.0, 0.0, [False] * 3, [None] * 3, dt)  # above error_limit
+    for k in range(int(3.0 / dt)):  # a new excitation, but the error is still 0.3 rad/s
+        mon.update(est, 0.3, 0.0, 0.0, [k > 400, False, False], [None] * 3, dt)
+    assert mon.frozen
+
+
+def test_converged_needs_a_physical_estimate_and_no_freeze():
+    from onboard.estimation.excitation_monitor import ExcitationMonitor
+    dt = 0.001
+
+    def run(estimate, suspended=False, j_max=1.0):
+        mon = ExcitationMonitor(3, j_min=1e-5, j_max=j_max)
+        mon.suspended = suspended
+        for k in range(6000):
+            t = k * dt
+            mon.update(math.sin(6 * t), math.sin(5 * t), math.sin(4 * t),
+                       6 * math.cos(6 * t), 5 * math.cos(5 * t), 4 * math.cos(4 * t), estimate, dt)
+        return mon.converged_mask
+    assert run([5.6e-3, 5.6e-3, 8.9e-3]) == 7
+    assert run([0.0, 0.0, 0.0]) == 0                    # zero: not converged, however still
+    assert run([5.6e-3, -1e-3, 8.9e-3]) == 5            # negative Jyy
+    assert run([5.6e-3, 5.6e-3, 20e-3]) == 3            # Jzz > Jxx + Jyy
+    assert run([5.6e-3, 5.6e-3, 8.9e-3], j_max=6e-3) == 3  # Jzz above ARC_J_MAX
+    assert run([5.6e-3, 5.6e-3, 8.9e-3], suspended=True) == 0
