@@ -40,7 +40,8 @@ def _pair(**kwargs):
     ({"ARC_K": 1.0, "ARC_GAMMA": 1.0}, True, 8.0),  # the test stand (case3), manoeuvre running
 ])
 def test_control_cycle_is_bit_identical_to_the_straightforward_code(params, test_stand, seconds):
-    fast, ref = _pair(params=params, test_stand=test_stand)
+    # ARC_NORM 0: the straightforward code is the thesis's plain gradient law (eq. 5.20)
+    fast, ref = _pair(params={"ARC_NORM": 0.0, **params}, test_stand=test_stand)
     evaluations = 0
     for k in range(int(seconds / fast.dt)):
         evals_before = fast.core.excitation.time, fast.core.drift.time
