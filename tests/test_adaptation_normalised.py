@@ -69,13 +69,16 @@ def test_a_larger_gamma_never_exceeds_the_bound_on_a_lagged_vehicle():
 
 # ---------------------------------------------------------------- gain updates in flight
 
-# The values a user may send, per parameter: the whole table's range where the flight can learn
-# at all (Gamma below 0.3 does not converge within the manoeuvre; ARC_CTRL 0 stops adaptation;
-# ARC_MOT_TAU and ARC_REF_TAU within the values that describe this vehicle and a flyable reference).
+# The values a user may send, per parameter: the table's range where a flight can learn at all
+# (Gamma below 0.3 does not converge within the manoeuvre; ARC_CTRL 0 stops adaptation; ARC_MOD 1,
+# the dead-zone at its default 0.05 rad/s, stops learning from zero in flight, docs/adaptation.md;
+# ARC_MOT_TAU within 10 % of this vehicle's motors, ARC_REF_TAU a flyable reference).  ARC_DZ,
+# ARC_SIGMA and ARC_GAMMA_RLS act only with their modification or the composite law: at the
+# defaults the update must simply be harmless.
 DRAWS = {
     "ARC_GAMMA": lambda rnd: 10 ** rnd.uniform(math.log10(0.3), 3.0),
     "ARC_K": lambda rnd: 10 ** rnd.uniform(math.log10(0.3), math.log10(1.5)),
-    "ARC_MOD": lambda rnd: rnd.choice([0, 1, 2, 3, 4]),
+    "ARC_MOD": lambda rnd: rnd.choice([0, 2, 3, 4]),
     "ARC_DZ": lambda rnd: rnd.uniform(0.0, 10.0),
     "ARC_SIGMA": lambda rnd: rnd.uniform(0.0, 100.0),
     "ARC_CTRL": lambda rnd: rnd.choice([1, 2]),
@@ -86,44 +89,42 @@ DRAWS = {
 PHASES = ("before take-off", "roll", "pitch", "yaw", "hover")
 
 
-def _short_flight(seed):
+def _draws(seed=16):
+    """Every parameter at every moment (45 flights) and 5 more Gamma updates, values at random."""
+    rnd = random.Random(seed)
+    cases = [(name, phase) for name in sorted(DRAWS) for phase in PHASES]
+    cases += [("ARC_GAMMA", rnd.choice(PHASES)) for _ in range(5)]
+    return [(name, DRAWS[name](rnd), phase, rnd.random()) for name, phase in cases]
+
+
+def _fly_with_update(seed, name, value, phase, u):
     f = Flight("hummingbird", seed=seed)
-    # the in-flight manoeuvre with 2 periods per axis: the figures hold, the test runs in time
-    f.core.manoeuvre = dataclasses.replace(f.core.manoeuvre, cycles=2, gap=0.5)
-    return f
-
-
-def _fly_with_update(seed, name, value, phase, rnd):
-    f = _short_flight(seed)
     core = f.core
+    # the in-flight manoeuvre with 2 periods per axis: the figures hold, the test runs in time
+    core.manoeuvre = dataclasses.replace(core.manoeuvre, cycles=2, gap=0.25)
     if phase == "before take-off":
         f.run(0.2)
-        core.apply_param(name, value)
     else:
         f.run(15.0, until=lambda fl: fl.core.supervisor.calibrating)
-        windows = {a: (s, e) for a, s, e in core.manoeuvre.windows()}
-        start = core.supervisor.calibration_time(core.t)
         if phase == "hover":
-            at = core.manoeuvre.duration + rnd.uniform(0.0, 2.0)
+            at = core.manoeuvre.duration + 0.5 * u
         else:
-            s, e = windows[PHASES.index(phase) - 1]
-            at = rnd.uniform(s, e)
-        f.run(max(0.0, at - start))
-        core.apply_param(name, value)
+            _axis, s, e = core.manoeuvre.windows()[PHASES.index(phase) - 1]
+            at = s + (e - s) * u
+        f.run(max(0.0, at - core.supervisor.calibration_time(core.t)))
+    core.apply_param(name, value)
     f.run(15.0, until=lambda fl: fl.core.supervisor.calibrations_done and not fl.core.supervisor.calibrating)
-    f.run(3.0)
+    f.run(2.0)
     return core
 
 
 def test_fifty_random_gain_updates_in_flight_stay_within_2_percent():
-    rnd = random.Random(16)
+    draws = _draws()
+    assert len(draws) == 50
     failures = []
-    for draw in range(50):
-        name = rnd.choice(sorted(DRAWS))
-        value = DRAWS[name](rnd)
-        phase = rnd.choice(PHASES)
-        core = _fly_with_update(draw, name, value, phase, rnd)
+    for k, (name, value, phase, u) in enumerate(draws):
+        core = _fly_with_update(k, name, value, phase, u)
         err = [100.0 * (e - t) / t for e, t in zip(core.mrac.estimate, TRUE)]
-        if core.monitor_trips or max(abs(x) for x in err) > 2.0:
-            failures.append((draw, name, round(value, 4), phase, [round(x, 2) for x in err], core.monitor_trips))
+        if core.monitor_trips or not max(abs(x) for x in err) <= 2.0:
+            failures.append((k, name, round(value, 4), phase, [round(x, 2) for x in err], core.monitor_trips))
     assert not failures, failures
