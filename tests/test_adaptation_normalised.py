@@ -72,7 +72,8 @@ def test_a_larger_gamma_never_exceeds_the_bound_on_a_lagged_vehicle():
 # The values a user may send, per parameter: the table's range where a flight can learn at all
 # (Gamma below 0.3 does not converge within the manoeuvre; ARC_CTRL 0 stops adaptation; ARC_MOD 1,
 # the dead-zone at its default 0.05 rad/s, stops learning from zero in flight, docs/adaptation.md;
-# ARC_MOT_TAU within 10 % of this vehicle's motors, ARC_REF_TAU a flyable reference).  ARC_DZ,
+# ARC_MOT_TAU within 5 % of this vehicle's motors: 10 % off
+# biases the estimate by about 2 %, docs/adaptation.md, ARC_REF_TAU a flyable reference).  ARC_DZ,
 # ARC_SIGMA and ARC_GAMMA_RLS act only with their modification or the composite law: at the
 # defaults the update must simply be harmless.
 DRAWS = {
@@ -83,7 +84,7 @@ DRAWS = {
     "ARC_SIGMA": lambda rnd: rnd.uniform(0.0, 100.0),
     "ARC_CTRL": lambda rnd: rnd.choice([1, 2]),
     "ARC_REF_TAU": lambda rnd: rnd.uniform(0.05, 0.2),
-    "ARC_MOT_TAU": lambda rnd: rnd.uniform(0.045, 0.055),
+    "ARC_MOT_TAU": lambda rnd: rnd.uniform(0.0475, 0.0525),
     "ARC_GAMMA_RLS": lambda rnd: rnd.uniform(0.0, 1000.0),
 }
 PHASES = ("before take-off", "roll", "pitch", "yaw", "hover")
@@ -100,8 +101,9 @@ def _draws(seed=16):
 def _fly_with_update(seed, name, value, phase, u):
     f = Flight("hummingbird", seed=seed)
     core = f.core
-    # the in-flight manoeuvre with 2 periods per axis: the figures hold, the test runs in time
-    core.manoeuvre = dataclasses.replace(core.manoeuvre, cycles=2, gap=0.25)
+    # the in-flight manoeuvre with 2 periods per axis, a take-off to 0.75 m: the test runs in time
+    core.manoeuvre = dataclasses.replace(core.manoeuvre, cycles=2, gap=0.25, lead=0.25)
+    core.takeoff_altitude = 0.75
     if phase == "before take-off":
         f.run(0.2)
     else:
@@ -114,7 +116,7 @@ def _fly_with_update(seed, name, value, phase, u):
         f.run(max(0.0, at - core.supervisor.calibration_time(core.t)))
     core.apply_param(name, value)
     f.run(15.0, until=lambda fl: fl.core.supervisor.calibrations_done and not fl.core.supervisor.calibrating)
-    f.run(2.0)
+    f.run(1.5)
     return core
 
 

@@ -91,13 +91,17 @@ class CompositeMRAC:
     diagonal law (the variance gate suffices, and the first 0.1 s of a new axis are where composite
     adaptation gains most: with a 20 ms settle gate the tracking gain of the harness test fell from
     0.48 to 0.91 of MRAC's), 0.05 s for the full tensor (without it the six-parameter IV estimate's
-    first swings drove the estimate to NaN on the products vehicle).
+    first swings drove the estimate to NaN on the products vehicle).  relative (None: off): the pull also
+    needs the estimator's standard deviation sqrt(P_cc) within this fraction of |theta_c| (products:
+    of the largest principal moment): switched on in a hover, the estimator's variance reaches the
+    absolute gate on data that carry little information (sqrt(P_cc) about 5 % of Jzz) and the pull
+    dragged a learnt estimate 7 % away.
     """
 
     def __init__(self, controller: RateMRAC, gamma_rls=5.0, rls_p0: float = 1e-4, rls_r: float = 1e-6,
                  forgetting: float = 1.0, kf: AngularAccelerationKF | None = None, modification=None,
                  estimator: str = "iv", rls_every: int = 1, confidence: float = 1e-2,
-                 settle_band: float = 0.05, settle_time: float | None = None) -> None:
+                 settle_band: float = 0.05, settle_time: float | None = None, relative: float | None = None) -> None:
         self.mrac = controller
         n = controller.n_params
         self.n_params = n
@@ -125,6 +129,9 @@ class CompositeMRAC:
         self.confidence = float(confidence)
         self._p_gate = self.confidence * float(rls_p0)
         self.pulling = [False] * n      # per parameter: the composite term is active
+        if relative is not None and not (_isfinite(relative) and relative > 0.0):
+            raise ValueError(f"relative must be > 0, got {relative}")
+        self.relative2 = math.inf if relative is None else float(relative) ** 2
         self.settle_band = float(settle_band)
         self.settle_time = (0.0 if n == 3 else 0.05) if settle_time is None else float(settle_time)
         self._anchor = list(controller.estimate)
@@ -299,6 +306,8 @@ class CompositeMRAC:
         band = self.settle_band
         settle_time = self.settle_time
         diag = max(abs(anchor[0]), abs(anchor[1]), abs(anchor[2]), 1e-12)
+        rel2 = self.relative2
+        theta_diag = max(abs(theta[0]), abs(theta[1]), abs(theta[2]))
         for c in range(self.n_params):
             th = theta[c]
             scale = abs(anchor[c]) if c < 3 else diag
@@ -308,7 +317,8 @@ class CompositeMRAC:
             else:
                 settled[c] += dt
             pc = P[c][c]
-            pulling[c] = 0.0 < pc <= gate and settled[c] >= settle_time
+            size = abs(th) if c < 3 else theta_diag
+            pulling[c] = 0.0 < pc <= gate and pc <= rel2 * size * size and settled[c] >= settle_time
         if not all(pulling):
             decay = [a if on else 1.0 for a, on in zip(decay, pulling)]
         if self._is_projection:
