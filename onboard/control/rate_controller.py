@@ -30,9 +30,13 @@ def build_rate_controller(p: dict, mrac, current, allocator):
             # the regression is not 20 samples late (composite scenario: tracking ratio 0.50
             # against 0.59 with lag 20) and the smoother's backward pass (about 12 us a sample)
             # is saved.  A new lag rebuilds the composite law (its RLS starts afresh).
-            # relative 0.02: no pull before the estimator's deviation is within 2 % (switched on
-            # in a hover, its variance reaches the absolute gate on little information)
-            rate_ctrl = CompositeMRAC(mrac, gamma_rls=p["ARC_GAMMA_RLS"], rls_r=2e-6, relative=0.02,
+            # Switched on over a learnt estimate, the online estimate pulls only once its deviation
+            # is within 2 % (in a hover its variance reaches the absolute gate on little information
+            # and the pull dragged a learnt Jzz 7 % away); from zero the pull starts at once (the
+            # composite scenario's tracking gain comes from the first 0.1 s of each axis).
+            learnt = any(x != 0.0 for x in mrac.estimate[:3])
+            rate_ctrl = CompositeMRAC(mrac, gamma_rls=p["ARC_GAMMA_RLS"], rls_r=2e-6,
+                                      relative=0.02 if learnt else None,
                                       kf=AngularAccelerationKF(r_meas=GYRO_NOISE * GYRO_NOISE, q_accel=300.0,
                                                                lag=lag),
                                       modification=modification)
