@@ -30,10 +30,12 @@ class Scenario:
     thesis: str = ""                # what the thesis reports for the same case
 
 
-# The thesis's gains for cases I-III: K = 1, Gamma = 1 (fig. 5.3, 5.6, 5.8).  The bursting and
-# composite cases (K = 0.1) run the thesis's plain law, ARC_NORM = 0: the normalised law reads
-# Gamma per unit of K (docs/adaptation.md), so K = Gamma = 0.1 would learn ten times slower.
-_THESIS_GAINS = {"ARC_K": 1.0, "ARC_GAMMA": 1.0}
+# The thesis's law and gains for cases I-III: K = 1, Gamma = 1 (fig. 5.3, 5.6, 5.8), the plain
+# gradient law eq. 5.20 (ARC_NORM = 0: these cases reproduce the thesis, not the normalised default;
+# on the test stand there is no attitude loop and Gamma = 1 is well inside the limit).  The bursting
+# and composite cases (K = 0.1) run the plain law too: the normalised law reads Gamma per unit of K
+# (docs/adaptation.md), so K = Gamma = 0.1 would learn ten times slower.
+_THESIS_GAINS = {"ARC_K": 1.0, "ARC_GAMMA": 1.0, "ARC_NORM": 0.0}
 
 SCENARIOS = {
     "case1": Scenario(
