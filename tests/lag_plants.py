@@ -58,3 +58,48 @@ class Pt1MotorsWithEsc:
             self.speeds[i] += self.alpha[i] * (self.gains[i] * c - self.speeds[i])
         self.past.insert(0, list(self.speeds))
         self.past.pop()
+
+
+class RigidAxis:
+    """Truth: J w_dot + D w + b = tau, tau = 1 / (1 + T s) tau_cmd; exact discretisation of the
+    linear system [w, tau] for a command held over each step (plain floats in the loop)."""
+
+    def __init__(self, J, D, T, dt, bias=0.0):
+        from scipy.linalg import expm
+        A = np.array([[-D / J, 1.0 / J, -1.0 / J], [0.0, -1.0 / T, 0.0], [0.0, 0.0, 0.0]])
+        B = np.array([[0.0], [1.0 / T], [0.0]])
+        M = np.zeros((4, 4))
+        M[:3, :3] = A
+        M[:3, 3:] = B
+        E = expm(M * dt)
+        self.F = [[float(v) for v in row] for row in E[:3, :3]]
+        self.G = [float(v) for v in E[:3, 3]]
+        self.x = [0.0, 0.0, float(bias)]           # w, tau, b
+
+    @property
+    def rate(self):
+        return self.x[0]
+
+    def step(self, tau_cmd):
+        F, G, x = self.F, self.G, self.x
+        self.x = [F[i][0] * x[0] + F[i][1] * x[1] + F[i][2] * x[2] + G[i] * tau_cmd for i in range(3)]
+
+
+def calibration_axis(seconds, dt, J, D, T, noise, bias=0.0, seed=0, amplitude=0.8, kp=None):
+    """One axis flown through the calibration manoeuvre: +-0.8 rad/s doublets (1 s period) through
+    a 0.1 s first-order reference, P + feed-forward rate control on the noisy gyro. Yields
+    (measured rate, torque command) per step."""
+    rng = np.random.default_rng(seed)
+    plant = RigidAxis(J, D, T, dt, bias)
+    kp = 5.0 * J if kp is None else kp           # rate loop bandwidth 5 rad/s
+    a = 1.0 - math.exp(-dt / 0.1)
+    ref = 0.0
+    for k in range(int(round(seconds / dt))):
+        t = k * dt
+        target = amplitude * doublet(t, 1.0, 0.5)
+        ref_dot = (target - ref) / 0.1
+        ref += a * (target - ref)
+        meas = plant.rate + noise * float(rng.normal())
+        tau = J * ref_dot + D * ref + kp * (ref - meas)
+        yield [meas, 0.0, 0.0], [tau, 0.0, 0.0]
+        plant.step(tau)

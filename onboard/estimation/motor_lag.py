@@ -40,7 +40,8 @@ N_eff = S_w / w the forgotten sample count).  Per motor, at that delay, the mini
 V_ij refined by a parabola through its neighbours in z = sqrt(T) (measured on the 10-candidate
 grid, ratio 1.6: the vertex is within 1 % of T in sqrt(T), 5 % low in ln T, 5 % high in T: the
 curve is most nearly parabolic in sqrt(T)); its curvature gives the standard deviation of z
-(Gauss-Newton: var(z) = 2 s^2 / V''(z)), and rel_std(T) = 2 std(z) / z.  ``identified`` needs: enough samples, the minimum inside the grid (else T is outside the
+(Gauss-Newton: var(z) = 2 s^2 / V''(z)), and rel_std(T) = 2 std(z) / z.  ``identified`` needs: enough samples, a curve that rises by more than 9 s^2 somewhere (3 sigma;
+else it is flat: no information), the minimum inside the grid (else T is outside the
 candidates: reported at the edge, never as identified), and rel_std <= ``max_rel_std``.
 When not identified the reported T is the last identified value (initially ``prior``), so an
 uninformative stretch (hover, a 10 Hz ESC that cannot see a 5 ms lag) leaves it where it was
@@ -70,6 +71,7 @@ __all__ = ["MotorLagEstimator", "LagEstimate", "MotorLagResult", "log_grid"]
 
 _isfinite = math.isfinite
 _RESCALE = 1e150
+_FLAT = 9.0    # a curve whose rise stays below 9 noise variances (3 sigma) carries no information
 
 
 def log_grid(t_min: float, t_max: float, n: int) -> tuple[float, ...]:
@@ -312,6 +314,9 @@ class MotorLagEstimator:
         t_fit = u * u
         if n_eff < self.min_samples:
             return LagEstimate(held, math.inf, False, f"too few ESC samples ({n_eff:.0f})", t_fit)
+        if not (max(vs) - vmin) > _FLAT * noise_var:    # the whole curve within the noise: no information
+            return LagEstimate(held, math.inf, False, "data does not determine T (flat prediction-error curve): "
+                                                      "too little excitation or too low an ESC rate", t_fit)
         if j == 0:
             return LagEstimate(held, math.inf, False, f"T at or below the smallest candidate {self.candidates[0]:.4g} s", t_fit)
         if j == len(us) - 1:

@@ -1,0 +1,416 @@
+"""The actuator time constant from the body-rate response, without ESC telemetry (thesis sec. 3.4
+actuator model, sec. 5.3.2 pseudo-hedging), with the inertia, a rotor damping and a torque bias.
+
+Plant, per body axis (diagonal inertia, eq. 5.1 with a damping and a bias added):
+
+    J w_dot + c g + D w + b = G_T(s) tau_cmd,   G_T(s) = 1 / (1 + T s)                       (1)
+
+g = the gyroscopic product of the other two rates (q r, r p, p q for x, y, z; c = Jz - Jy,
+Jx - Jz, Jy - Jx), D the rotor/aerodynamic damping (the rotor drag makes torque fall with rate).
+
+Filtered regression (no differentiated gyro).  Both sides pass through the same stable filter
+F(s) = lam^2 / (s + lam)^2 (Slotine and Li, Applied Nonlinear Control, sec. 8.8 "filtered
+regressor"; Ljung, sec. 7.4).  F w and s F w are the two states of F driven by the gyro, so
+
+    J (s F w) + c F[g] + D (F w) + b = G_T (F tau_cmd)                                       (2)
+
+is linear in theta = (J, D, c, b) for a given T.  F[g] is taken as the product of the filtered
+rates (a second-order error, the term is small).  For a bank of candidate T_j the target
+y_j = G_Tj F tau_cmd is one PT1 per candidate on the filtered torque (F and G commute); the
+regressor phi = (s F w, F w, F[g], 1) does not depend on T, so all candidates share one
+information matrix R = sum w phi phi^T and differ only in r_j = sum w phi y_j and sum w y_j^2.
+Each candidate's least-squares fit theta_j = R^-1 r_j leaves the residual
+
+    V_j = sum w y_j^2 - r_j^T theta_j                                                       (3)
+
+and T is where V is smallest.  Refinement between candidates: a parabola through V_j fits badly
+here (the curve is steep below the true T and flat above it: with the 1.6-ratio grid the vertex
+was 30 % high at T = 0.1 s); instead the model between candidates k, k+1 is the mixture
+y(f) = (1 - f) y_k + f y_k+1, whose residual, with theta profiled out, is exactly quadratic in f:
+
+    V(f) = (1-f)^2 V_k + f^2 V_k+1 + 2 f (1-f) X_k,   X_k = sum w y_k y_k+1 - r_k^T theta_k+1   (4)
+
+(one more sum per candidate pair), minimised in closed form; the mixture's mean delay is
+(1-f) T_k + f T_k+1 (impulse-response first moments add), which is the T reported, and
+theta(f) = (1-f) theta_k + f theta_k+1 the parameters.  The
+candidates have the same number of parameters, so the in-sample residual compares them fairly:
+no held-back samples are needed.  The target holds no sensor noise (the command is known); the
+gyro noise enters the regressor through s F, and the least-squares attenuation it causes in J
+is (noise power of s F w) / (power of w_dot in the pass band): < 1 % for lam = 2 pi 10 rad/s,
+0.02 rad/s of gyro noise and the calibration doublets (measured in the tests).
+
+Discretisation.  The gyro w(k) is a sample of a continuous signal: F is driven with a first-order
+hold (exact for a w linear between samples; a zero-order hold would delay it by dt / 2 and bias
+T by that much).  tau_cmd(k) is held over [t_k, t_k+1) by the motors: F is driven with a zero-
+order hold, exact.  Both F run at the sample rate; the candidate PT1 run at rate / decimation
+(default 250 Hz) on the smooth F tau_cmd with a first-order hold, one axis per sub-step
+(round robin), so no sample costs more than one axis's bank update.
+
+What T means here.  T is the lag between the torque command and the body's response: motor
+lag, plus any delay in the loop (gyro filtering, the control step's computation), absorbed to
+first order as T + d.  That is the lag the pseudo-hedging model must account for.  J is the
+inertia the commanded torque sees: with motors reaching K n_cmd the torque is K^2 times the
+command, and J comes out J / K^2 (what the rate controller needs; ``motor_gain`` removes K).
+
+Identification.  var(f) = 2 s^2 / V''(f), std(T) = (T_k+1 - T_k) std(f); s^2 = V_min / N_raw, and the N_raw samples at the
+bank's rate are correlated by F: the variance is multiplied by N_raw / N_eff, N_eff = lam / 4
+independent samples per second of learning (twice F's one-sided noise bandwidth lam / 8).
+``identified`` needs ``min_time`` seconds of learning, the minimum inside the grid, J > 0 and
+rel_std <= ``max_rel_std``; otherwise the last identified T (initially ``prior``) is reported.
+Learning (accumulating and forgetting) happens only while ``learn`` is True (the calibration
+manoeuvre, or an excitation monitor's verdict): a hover does not forget the manoeuvre.
+
+Per-sample code is plain floats; ``estimate`` (a few Hz) solves a 4x4 system per axis.
+A rejected sample (non-finite rate or torque) leaves the state untouched.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+from onboard.estimation.motor_lag import _FLAT, LagEstimate, log_grid
+
+__all__ = ["ActuatorLagFromRates", "AxisFit", "RatesLagResult", "filter_coefficients"]
+
+_isfinite = math.isfinite
+_RESCALE = 1e150
+
+
+def filter_coefficients(lam: float, h: float):
+    """Exact discretisation of F = lam^2/(s+lam)^2 (states x1 = F u, x2 = x1') over a step h:
+    (Phi, Gamma0, Gamma1), x(h) = Phi x(0) + Gamma0 u0 + Gamma1 (u1 - u0); Gamma1 = 0 for a ZOH."""
+    e = math.exp(-lam * h)
+    phi = ((e * (1.0 + lam * h), e * h), (-lam * lam * h * e, e * (1.0 - lam * h)))
+    g0 = (1.0 - e * (1.0 + lam * h), lam * lam * h * e)
+    i1 = (1.0 - e * (1.0 + lam * h)) / (lam * lam)
+    i2 = (2.0 - e * (lam * lam * h * h + 2.0 * lam * h + 2.0)) / lam ** 3
+    # Gamma1 = (1/h) int_0^h e^(A s) B (h - s) ds = Gamma0 - (1/h) int_0^h s e^(A s) B ds
+    g1 = (g0[0] - lam * lam * i2 / h, g0[1] - lam * lam * (i1 - lam * i2) / h)
+    return phi, g0, g1
+
+
+@dataclass(frozen=True)
+class AxisFit:
+    """One axis: inertia J, damping D, gyroscopic coefficient c, bias b, and its time constant."""
+    inertia: float
+    damping: float
+    gyro: float
+    bias: float
+    lag: LagEstimate
+
+
+@dataclass(frozen=True)
+class RatesLagResult:
+    axes: tuple[AxisFit, AxisFit, AxisFit]
+    vehicle: LagEstimate
+    learning_time: float          # seconds of learning, forgotten
+
+
+class ActuatorLagFromRates:
+    """Actuator time constant, inertia, damping and bias per axis from rates and torque commands."""
+
+    def __init__(
+        self,
+        dt: float = 0.001,
+        candidates: Sequence[float] | None = None,
+        decimation: int = 4,
+        bandwidth: float = 10.0,
+        forgetting_time: float = 60.0,
+        prior: float = 0.05,
+        max_rel_std: float = 0.1,
+        min_time: float = 5.0,
+        gyroscopic: bool = True,
+        ridge: float = 1e-9,
+    ):
+        if not (_isfinite(dt) and dt > 0.0):
+            raise ValueError(f"dt must be finite and > 0, got {dt!r}")
+        if int(decimation) != decimation or not 3 <= decimation:
+            raise ValueError(f"decimation must be an integer >= 3 (one axis per sub-step), got {decimation!r}")
+        if not (_isfinite(bandwidth) and 0.0 < bandwidth < 0.25 / (dt * decimation)):
+            raise ValueError(f"bandwidth must be in (0, rate / decimation / 4) Hz, got {bandwidth!r}")
+        cand = tuple(float(t) for t in (candidates if candidates is not None else log_grid(0.003, 0.2, 10)))
+        if len(cand) < 3 or any(not (_isfinite(t) and t > 0.0) for t in cand) or list(cand) != sorted(set(cand)):
+            raise ValueError(f"candidates must be >= 3 increasing positive time constants, got {candidates!r}")
+        if not (_isfinite(prior) and prior > 0.0):
+            raise ValueError(f"prior must be finite and > 0, got {prior!r}")
+        self.dt = float(dt)
+        self.decimation = int(decimation)
+        self.candidates = cand
+        self.lam = 2.0 * math.pi * float(bandwidth)
+        self.forgetting_time = float(forgetting_time)
+        self.prior = float(prior)
+        self.max_rel_std = float(max_rel_std)
+        self.min_time = float(min_time)
+        self.gyroscopic = bool(gyroscopic)
+        self.ridge = float(ridge)
+        phi, g0, g1 = filter_coefficients(self.lam, self.dt)
+        (self._p11, self._p12), (self._p21, self._p22) = phi
+        self._g01, self._g02 = g0
+        self._g11, self._g12 = g1
+        h = self.dt * self.decimation
+        self._bank_e = []
+        self._bank_b0 = []
+        self._bank_b1 = []
+        for t in cand:                       # PT1, first-order hold: y+ = e y + b0 u0 + b1 u1
+            e = math.exp(-h / t)
+            c = 1.0 - (t / h) * (1.0 - e)
+            self._bank_e.append(e)
+            self._bank_b0.append(1.0 - e - c)
+            self._bank_b1.append(c)
+        self._beta_step = math.exp(h / self.forgetting_time)   # weight growth per bank update
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything; time constants back to the prior."""
+        g = len(self.candidates)
+        self._started = False
+        self._w_prev = [0.0, 0.0, 0.0]         # last gyro sample (the FOH's u0)
+        self._t_prev = [0.0, 0.0, 0.0]         # last torque command (held over the step)
+        self._x1 = [0.0, 0.0, 0.0]             # F w
+        self._x2 = [0.0, 0.0, 0.0]             # s F w
+        self._u1 = [0.0, 0.0, 0.0]             # F tau
+        self._u2 = [0.0, 0.0, 0.0]
+        self._bank_u = [0.0, 0.0, 0.0]         # F tau at the previous bank update (per axis)
+        self._bank = [[0.0] * g for _ in range(3)]
+        self._R = [[0.0] * 10 for _ in range(3)]          # upper triangle of sum w phi phi^T
+        self._r = [[[0.0] * 4 for _ in range(g)] for _ in range(3)]
+        self._s = [[0.0] * g for _ in range(3)]
+        self._x = [[0.0] * (g - 1) for _ in range(3)]     # sum w y_j y_j+1
+        self._w = [1.0, 1.0, 1.0]
+        self._sw = [0.0, 0.0, 0.0]
+        self._sub = 0
+        self.held = [self.prior] * 3
+        self.held_vehicle = self.prior
+
+    def restore(self, time_constants: Sequence[float], vehicle: float | None = None) -> None:
+        """Start from saved time constants (reported until the data identifies new ones)."""
+        for a, t in enumerate(list(time_constants)[:3]):
+            if _isfinite(t) and t > 0.0:
+                self.held[a] = float(t)
+        if vehicle is not None and _isfinite(vehicle) and vehicle > 0.0:
+            self.held_vehicle = float(vehicle)
+
+    # ------------------------------------------------------------ per sample
+    def update(self, rates: Sequence[float], torque: Sequence[float], learn: bool = True) -> bool:
+        """One control step: the gyro rates now [rad/s] and the torque command sent for the next dt [N m]."""
+        p, q, r = rates[0], rates[1], rates[2]
+        tx, ty, tz = torque[0], torque[1], torque[2]
+        if not (_isfinite(p) and _isfinite(q) and _isfinite(r)
+                and _isfinite(tx) and _isfinite(ty) and _isfinite(tz)):
+            return False
+        x1, x2, u1, u2 = self._x1, self._x2, self._u1, self._u2
+        if not self._started:                  # start at rest on the first sample: no transient
+            self._started = True
+            x1[0], x1[1], x1[2] = p, q, r
+            u1[0], u1[1], u1[2] = tx, ty, tz
+            self._bank_u = [tx, ty, tz]
+            self._bank = [[tx] * len(self.candidates), [ty] * len(self.candidates), [tz] * len(self.candidates)]
+            self._w_prev = [p, q, r]
+            self._t_prev = [tx, ty, tz]
+            return True
+        p11, p12, p21, p22 = self._p11, self._p12, self._p21, self._p22
+        g01, g02, g11, g12 = self._g01, self._g02, self._g11, self._g12
+        wp, tp = self._w_prev, self._t_prev
+        # F on the gyro, first-order hold from w(k-1) to w(k)
+        for a, w in ((0, p), (1, q), (2, r)):
+            w0 = wp[a]
+            dw = w - w0
+            a1, a2 = x1[a], x2[a]
+            x1[a] = p11 * a1 + p12 * a2 + g01 * w0 + g11 * dw
+            x2[a] = p21 * a1 + p22 * a2 + g02 * w0 + g12 * dw
+            # F on the torque command, held over the step
+            t0 = tp[a]
+            b1, b2 = u1[a], u2[a]
+            u1[a] = p11 * b1 + p12 * b2 + g01 * t0
+            u2[a] = p21 * b1 + p22 * b2 + g02 * t0
+        wp[0], wp[1], wp[2] = p, q, r
+        tp[0], tp[1], tp[2] = tx, ty, tz
+        a = self._sub
+        self._sub = a + 1 if a + 1 < self.decimation else 0
+        if a < 3:
+            self._bank_step(a, learn)
+        return True
+
+    def _bank_step(self, a: int, learn: bool) -> None:
+        """Axis a's candidate PT1 (first-order hold on F tau) and, when learning, the sums of eq. 3."""
+        x1 = self._x1
+        u = self._u1[a]
+        u0 = self._bank_u[a]
+        self._bank_u[a] = u
+        bank = self._bank[a]
+        es, b0s, b1s = self._bank_e, self._bank_b0, self._bank_b1
+        for j in range(len(bank)):
+            bank[j] = es[j] * bank[j] + b0s[j] * u0 + b1s[j] * u
+        if not learn:
+            return
+        w = self._w[a] * self._beta_step
+        if w > _RESCALE:
+            self._rescale(a, w)
+            w = 1.0
+        self._w[a] = w
+        self._sw[a] += w
+        f0 = self._x2[a]
+        f1 = x1[a]
+        if self.gyroscopic:
+            f2 = x1[1] * x1[2] if a == 0 else (x1[2] * x1[0] if a == 1 else x1[0] * x1[1])
+        else:
+            f2 = 0.0
+        R = self._R[a]
+        wf0, wf1, wf2 = w * f0, w * f1, w * f2
+        R[0] += wf0 * f0
+        R[1] += wf0 * f1
+        R[2] += wf0 * f2
+        R[3] += wf0
+        R[4] += wf1 * f1
+        R[5] += wf1 * f2
+        R[6] += wf1
+        R[7] += wf2 * f2
+        R[8] += wf2
+        R[9] += w
+        rs, ss, sx = self._r[a], self._s[a], self._x[a]
+        yp = 0.0
+        for j in range(len(bank)):
+            y = bank[j]
+            rj = rs[j]
+            rj[0] += wf0 * y
+            rj[1] += wf1 * y
+            rj[2] += wf2 * y
+            wy = w * y
+            rj[3] += wy
+            ss[j] += wy * y
+            if j:
+                sx[j - 1] += wy * yp
+            yp = y
+
+    def _rescale(self, a: int, w: float) -> None:
+        f = 1.0 / w
+        self._sw[a] *= f
+        R = self._R[a]
+        for i in range(10):
+            R[i] *= f
+        for rj in self._r[a]:
+            for i in range(4):
+                rj[i] *= f
+        ss = self._s[a]
+        for j in range(len(ss)):
+            ss[j] *= f
+        sx = self._x[a]
+        for j in range(len(sx)):
+            sx[j] *= f
+
+    # --------------------------------------------------------------- results
+    def _solve_axis(self, a: int):
+        """theta_j and V_j for every candidate (4x4 Cholesky of the ridge-regularised R)."""
+        R = self._R[a]
+        M = [[R[0], R[1], R[2], R[3]],
+             [R[1], R[4], R[5], R[6]],
+             [R[2], R[5], R[7], R[8]],
+             [R[3], R[6], R[8], R[9]]]
+        scale = max(M[i][i] for i in range(4))
+        if not scale > 0.0:
+            return None
+        for i in range(4):
+            M[i][i] += self.ridge * scale + 1e-300
+        L = [[0.0] * 4 for _ in range(4)]
+        for i in range(4):
+            for k in range(i + 1):
+                s = M[i][k] - sum(L[i][m] * L[k][m] for m in range(k))
+                if i == k:
+                    if not s > 0.0:
+                        return None
+                    L[i][i] = math.sqrt(s)
+                else:
+                    L[i][k] = s / L[k][k]
+        thetas, vs = [], []
+        for rj, sj in zip(self._r[a], self._s[a]):
+            zv = [0.0] * 4
+            for i in range(4):
+                zv[i] = (rj[i] - sum(L[i][m] * zv[m] for m in range(i))) / L[i][i]
+            th = [0.0] * 4
+            for i in reversed(range(4)):
+                th[i] = (zv[i] - sum(L[m][i] * th[m] for m in range(i + 1, 4))) / L[i][i]
+            thetas.append(th)
+            vs.append(sj - sum(x * y for x, y in zip(rj, th)))
+        # V between candidates k and k+1 (eq. 4): the cross term s_k,k+1 - r_k^T theta_k+1
+        cross = [sx - sum(x * y for x, y in zip(self._r[a][k], thetas[k + 1]))
+                 for k, sx in enumerate(self._x[a])]
+        return thetas, vs, cross
+
+    def _refine(self, vs, cross):
+        """(j, T, V, dT/df, V''(f), f, k): the best mixture (eq. 4) beside the best candidate j."""
+        j = min(range(len(vs)), key=vs.__getitem__)
+        best = (j, self.candidates[j], vs[j], 0.0, 0.0, 0.0, j)
+        for k in (j - 1, j):
+            if k < 0 or k + 1 >= len(vs):
+                continue
+            a, c, x = vs[k], vs[k + 1], cross[k]
+            curv = 2.0 * (a + c - 2.0 * x)
+            if not curv > 0.0:
+                continue
+            f = (a - x) / (a + c - 2.0 * x)
+            f = 0.0 if f < 0.0 else 1.0 if f > 1.0 else f
+            v = (1.0 - f) ** 2 * a + f * f * c + 2.0 * f * (1.0 - f) * x
+            if v <= best[2]:
+                t0, t1 = self.candidates[k], self.candidates[k + 1]
+                best = (j, (1.0 - f) * t0 + f * t1, v, t1 - t0, curv, f, k)
+        return best
+
+    def _judge(self, vs, ref, var_scale, seconds, held, positive):
+        j, t_fit, vmin, slope, curv, _, _ = ref
+        if seconds < self.min_time:
+            return LagEstimate(held, math.inf, False, f"too little learning ({seconds:.1f} s of {self.min_time:.1f} s)", t_fit)
+        if not positive:
+            return LagEstimate(held, math.inf, False, "fit gives no positive inertia: no excitation on this axis", t_fit)
+        if not (max(vs) - vmin) > _FLAT * var_scale:
+            return LagEstimate(held, math.inf, False, "data does not determine T (flat prediction-error curve)", t_fit)
+        if j == 0:
+            return LagEstimate(held, math.inf, False, f"T at or below the smallest candidate {self.candidates[0]:.4g} s", t_fit)
+        if j == len(self.candidates) - 1:
+            return LagEstimate(held, math.inf, False, f"T at or above the largest candidate {self.candidates[-1]:.4g} s", t_fit)
+        rel = slope * math.sqrt(2.0 * var_scale / curv) / t_fit if curv > 0.0 else math.inf
+        if not rel <= self.max_rel_std:
+            return LagEstimate(held, rel, False, f"data does not determine T (rel. std {rel:.2f}): too little excitation", t_fit)
+        return LagEstimate(t_fit, rel, True, "", t_fit)
+
+    def estimate(self) -> RatesLagResult:
+        """Per-axis J, D, c, b and T; the vehicle's T from all axes (allocates; call at a few Hz)."""
+        h = self.dt * self.decimation
+        axes = []
+        pooled_v = pooled_x = None
+        nax = 0
+        seconds_all = 0.0
+        for a in range(3):
+            n_raw = self._sw[a] / self._w[a]
+            seconds = n_raw * h
+            seconds_all = max(seconds_all, seconds)
+            sol = self._solve_axis(a) if n_raw > 10 else None
+            if sol is None:
+                lag = LagEstimate(self.held[a], math.inf, False, "no data on this axis", math.nan)
+                axes.append(AxisFit(math.nan, math.nan, math.nan, math.nan, lag))
+                continue
+            thetas, vs, cross = sol
+            n_eff = max(1.0, seconds * self.lam / 4.0)
+            var_scale = max(min(vs), 0.0) / n_eff       # s^2 N_raw / N_eff
+            ref = self._refine(vs, cross)
+            f, k = ref[5], ref[6]
+            th = [(1.0 - f) * x0 + f * x1 for x0, x1 in zip(thetas[k], thetas[min(k + 1, len(vs) - 1)])]
+            lag = self._judge(vs, ref, var_scale, seconds, self.held[a], th[0] > 0.0)
+            if lag.identified:
+                self.held[a] = lag.time_constant
+                if var_scale > 0.0:
+                    pv = [v / var_scale for v in vs]
+                    px = [x / var_scale for x in cross]
+                    pooled_v = pv if pooled_v is None else [p + q for p, q in zip(pooled_v, pv)]
+                    pooled_x = px if pooled_x is None else [p + q for p, q in zip(pooled_x, px)]
+                    nax += 1
+            axes.append(AxisFit(th[0], th[1], th[2], th[3], lag))
+        if pooled_v is None:
+            veh = LagEstimate(self.held_vehicle, math.inf, False, "no axis identified", math.nan)
+        else:
+            # axes' errors treated as fully correlated (as motor_lag does for motors)
+            veh = self._judge(pooled_v, self._refine(pooled_v, pooled_x), float(nax), seconds_all, self.held_vehicle, True)
+        if veh.identified:
+            self.held_vehicle = veh.time_constant
+        return RatesLagResult((axes[0], axes[1], axes[2]), veh, seconds_all)

@@ -1,0 +1,98 @@
+"""Actuator time constant, inertia and damping from the body rates (no ESC telemetry)."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from tests.lag_plants import calibration_axis
+from onboard.estimation.actuator_lag_from_rates import ActuatorLagFromRates, filter_coefficients
+
+DT = 0.001
+J = 0.01
+
+
+def fly(T, D, noise, seconds=30.0, bias=0.001, seed=0, **kw):
+    est = ActuatorLagFromRates(dt=DT, **kw)
+    for w, tau in calibration_axis(seconds, DT, J, D, T, noise, bias=bias, seed=seed):
+        est.update(w, tau)
+    return est, est.estimate()
+
+
+@pytest.mark.parametrize("T, D, noise", [(0.005, 0.002, 0.02), (0.03, 0.004, 0.01), (0.05, 0.002, 0.005)])
+def test_calibration_doublets_identify_T_within_30_J_within_3_and_D_within_20_percent(T, D, noise):
+    # GIVEN one rigid axis J w' + D w + b = tau / (1 + T s) flown through +-0.8 rad/s doublets
+    _, res = fly(T, D, noise)
+    x = res.axes[0]
+    # THEN (measured: T within 4 %, J within 1 %, D within 10 %)
+    assert x.lag.identified, x.lag.reason
+    assert abs(x.lag.time_constant / T - 1.0) < 0.3
+    assert abs(x.inertia / J - 1.0) < 0.03
+    assert abs(x.damping / D - 1.0) < 0.2
+    assert abs(x.bias / 0.001 - 1.0) < 0.1
+    # AND the unexcited axes say so instead of reporting numbers
+    assert not res.axes[1].lag.identified and not res.axes[2].lag.identified
+
+
+@pytest.mark.parametrize("T", [0.005, 0.03])
+def test_without_damping_the_damping_estimate_is_near_zero(T):
+    _, res = fly(T, 0.0, 0.005)
+    # THEN |D| below a tenth of the smallest damping tested above
+    assert abs(res.axes[0].damping) < 2e-4
+    assert abs(res.axes[0].inertia / J - 1.0) < 0.03
+
+
+def test_a_coarse_offset_grid_still_brackets_the_time_constant():
+    # GIVEN 5 candidates (ratio 2.7) none of which is the true 20 ms
+    _, res = fly(0.02, 0.002, 0.01, candidates=(0.004, 0.011, 0.03, 0.08, 0.2))
+    # THEN the interpolation between the bracketing candidates is within 30 %
+    assert res.axes[0].lag.identified
+    assert abs(res.axes[0].lag.time_constant / 0.02 - 1.0) < 0.3
+
+
+def test_a_grid_below_the_true_time_constant_reports_the_edge_and_keeps_the_prior():
+    # GIVEN candidates up to 10 ms and motors at 50 ms
+    _, res = fly(0.05, 0.002, 0.01, candidates=(0.002, 0.004, 0.006, 0.01), prior=0.04)
+    lag = res.axes[0].lag
+    # THEN not identified, the reason names the upper edge, the prior is kept
+    assert not lag.identified and "largest candidate" in lag.reason
+    assert lag.time_constant == 0.04
+
+
+def test_without_learning_nothing_is_identified():
+    # GIVEN the manoeuvre flown with learning switched off (no calibration, no excitation verdict)
+    est = ActuatorLagFromRates(dt=DT)
+    for w, tau in calibration_axis(10.0, DT, J, 0.002, 0.03, 0.01):
+        est.update(w, tau, learn=False)
+    res = est.estimate()
+    # THEN no axis is identified and the prior is reported
+    assert all(not a.lag.identified and a.lag.time_constant == 0.05 for a in res.axes)
+    assert not res.vehicle.identified
+
+
+@pytest.mark.parametrize("hold", ["zoh", "foh"])
+def test_the_filter_discretisation_is_exact(hold):
+    # GIVEN F = lam^2/(s+lam)^2 and a step h; the augmented-matrix exponential is the reference
+    lam, h = 2 * math.pi * 10.0, 0.001
+    A = np.array([[0.0, 1.0], [-lam * lam, -2.0 * lam]])
+    B = np.array([0.0, lam * lam])
+    M = np.zeros((4, 4))
+    M[:2, :2] = A
+    M[:2, 2] = B
+    M[2, 3] = 1.0 / h          # u(s) = u0 + (u1 - u0) s / h
+    E = expm(M * h)
+    phi, g0, g1 = filter_coefficients(lam, h)
+    assert np.allclose(np.array(phi), E[:2, :2], rtol=1e-10, atol=1e-12)
+    assert np.allclose(np.array(g0), E[:2, 2], rtol=1e-10, atol=1e-14)
+    if hold == "foh":
+        assert np.allclose(np.array(g1), E[:2, 3], rtol=1e-9, atol=1e-14)
+
+
+def test_rejected_samples_leave_the_state_untouched():
+    est, before = fly(0.03, 0.002, 0.01, seconds=6.0)
+    state = (list(est._x1), list(est._x2), list(est._u1), [list(r) for r in est._R], est._sub)
+    assert est.update([math.nan, 0.0, 0.0], [0.0, 0.0, 0.0]) is False
+    assert est.update([0.0, 0.0, 0.0], [0.0, math.inf, 0.0]) is False
+    assert (list(est._x1), list(est._x2), list(est._u1), [list(r) for r in est._R], est._sub) == state
+    assert est.estimate() == before
