@@ -11,6 +11,17 @@ CONNECTION: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, or a serial DEVICE
 57600-baud radio: /dev/ttyUSB0:57600). Every run writes a tlog (MAVProxy format) to
 $ARC_GCS_LOG_DIR or ~/.local/state/arc/tlogs unless --tlog names a file or --no-tlog.
 
+watch --json prints one object a second: inertia_estimate [3], inertia_products [3] (6-parameter
+law, else null), converged [3] (true only where inertia_state is "converged": never while
+frozen), inertia_state [3] (per axis "converged"; "learning": adapting, not yet converged;
+"frozen": by the drift/bursting monitor, resumes on the next excitation or on calibrate / reset;
+"zero": no estimate, the rate loop on feedback alone; "implausible": the moment is not physical;
+"stopped": adaptation off by the user; null: not adapting), inertia_flags (the ARC_INERTIA flags
+set: frozen_by_monitor, implausible, zero, stopped_by_user), mass_estimate, mass_variance,
+kn_estimate, cpu_load_pct, battery_voltage_v/_current_a/_remaining_pct, armed, mode, controller,
+adapting, warnings, sysid, link {packet_loss_pct, msgs_per_s, bytes_per_s, heartbeat_age_s, received,
+lost}, t. Unknown values are null (inertia_state and inertia_flags before any ARC_INERTIA).
+
 Exit codes: 0 success; 1 refused or failed (the vehicle said no, a value out of range, a
 file that cannot be read); 2 bad arguments or a link that cannot be opened; 3 timeout (no
 vehicle, no answer).
@@ -79,7 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="wait for the final result of a command that reports progress (calibrate)")
 
     w = sub.add_parser("watch", help="print the vehicle's state once a second")
-    w.add_argument("--json", action="store_true", help="one JSON object per line")
+    w.add_argument("--json", action="store_true", help="one JSON object per line (its keys: arc-gcs --help)")
     w.add_argument("--duration", type=float, default=None, help="stop after S seconds (default: until Ctrl-C)")
     sub.add_parser("tui", help="the TUI (the default)")
     return ap

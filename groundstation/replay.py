@@ -37,6 +37,9 @@ PERIODS = {
 # (t, mode, armed) of the scripted flight; modes as HEARTBEAT.custom_mode
 _SCRIPT = ((0.0, 0, False), (1.0, 1, True), (2.0, 2, True), (4.0, 3, True))
 CALIBRATION = (5.0, 23.0)  # s, start and end of the calibration manoeuvre
+CONVERGED_BAND = 0.02  # relative: an excited axis whose estimate is this close to the truth reports converged
+FROZEN_AT = 20.0  # s, when the "frozen" scenario's monitor trips (during the yaw axis)
+SCENARIOS = ("converged", "frozen", "zero")
 
 
 def pack(msg, mav) -> bytes:
@@ -60,14 +63,34 @@ def _approach(t: float, t0: float, tau: float, start: float, end: float) -> floa
     return end + (start - end) * math.exp(-(t - t0) / tau)
 
 
+def _inertia_status(t: float, jhat: list[float], truth, scenario: str, axis_len: float) -> tuple[int, int]:
+    """ARC_INERTIA (converged, flags) of the scripted onboard at ``t`` (physical: the positive moments)."""
+    if not any(jhat):
+        return 0, mavlink.ARC_INERTIA_FLAG_ZERO
+    if scenario == "frozen" and t >= FROZEN_AT:
+        return 0, mavlink.ARC_INERTIA_FLAG_FROZEN_BY_MONITOR
+    converged = 0
+    for k in range(3):
+        excited = t >= CALIBRATION[0] + (k + 1) * axis_len
+        if excited and abs(jhat[k] - truth[k]) <= CONVERGED_BAND * truth[k]:
+            converged |= 1 << k
+    return converged, 0
+
+
 def synthetic_flight(
     duration: float = 30.0, *, sysid: int = 1, rate_scale: float = 1.0, seed: int = 0, truth=TRUTH,
+    scenario: str = "converged",
 ) -> list[tuple[float, bytes]]:
     """Encoded frames ``(t_s, frame)`` of a scripted ARC flight, sorted by time.
 
     ``rate_scale`` multiplies every message rate (10 gives about 680 messages/s), for
-    load tests. Deterministic for a given ``seed``.
+    load tests. Deterministic for a given ``seed``. ``scenario``: "converged" (each axis
+    converges after its part of the calibration), "frozen" (the drift monitor freezes
+    adaptation at FROZEN_AT and holds the estimate; the onboard repeats its notice every 10 s)
+    or "zero" (no calibration flown: the estimate stays zero, the rate loop on feedback alone).
     """
+    if scenario not in SCENARIOS:
+        raise ValueError(f"scenario {scenario!r}: one of {', '.join(SCENARIOS)}")
     rng = random.Random(seed)
     mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
     schedule: list[tuple[float, int, str]] = []
@@ -75,9 +98,15 @@ def synthetic_flight(
         period /= rate_scale
         n = int(duration / period) + 1
         schedule += [(i * period, order, name) for i in range(n) if i * period <= duration]
-    events = [(1.0, "ARC: armed"), (2.0, "ARC: take-off to 1.5 m"), (CALIBRATION[0], "ARC: calibration manoeuvre started"),
-              (CALIBRATION[1], "ARC: calibration done")]
-    schedule += [(t, 99, f"STATUSTEXT:{text}") for t, text in events if t <= duration]
+    events = [(1.0, "ARC: armed"), (2.0, "ARC: take-off to 1.5 m")]
+    if scenario != "zero":
+        events += [(CALIBRATION[0], "ARC: calibration manoeuvre started"), (CALIBRATION[1], "ARC: calibration done")]
+    if scenario == "frozen":
+        events += [(FROZEN_AT, "ARC: bursting: tracking error 2.4 rad/s above 2"),
+                   (FROZEN_AT, "ARC: adaptation frozen, estimate restored")]
+        events += [(FROZEN_AT + 10.0 * i, "ARC: adaptation frozen; resumes on excitation")
+                   for i in range(int((duration - FROZEN_AT) // 10.0) + 1)]
+    schedule += [(t, 99 + i, f"STATUSTEXT:{text}") for i, (t, text) in enumerate(events) if t <= duration]
     schedule.sort()
     j_truth, m_truth = truth["inertia"], truth["mass"]
     cal0, cal1 = CALIBRATION
@@ -87,10 +116,12 @@ def synthetic_flight(
         t_ms = int(round(t * 1000.0))
         mode, armed = _mode_at(t)
         flying = mode >= 2
-        calibrating = cal0 <= t < cal1
+        calibrating = cal0 <= t < cal1 and scenario != "zero"
         axis = int((t - cal0) // axis_len) if calibrating else -1
-        jhat = [_approach(t, cal0 + 0.3 * k, 2.0 + k, 0.0, j_truth[k]) * (1.0 + 0.004 * math.sin(3.0 * t + k))
-                for k in range(3)]
+        t_est = min(t, FROZEN_AT) if scenario == "frozen" else t  # a frozen estimate holds still
+        jhat = [0.0, 0.0, 0.0] if scenario == "zero" else [
+            _approach(t_est, cal0 + 0.3 * k, 2.0 + k, 0.0, j_truth[k]) * (1.0 + 0.004 * math.sin(3.0 * t_est + k))
+            for k in range(3)]
         mass = _approach(t, 2.5, 3.0, 1.0, m_truth)
         variance = 1e-2 * math.exp(-max(0.0, t - 2.5) / 2.0) + 2e-6
         if name == "HEARTBEAT":
@@ -105,8 +136,12 @@ def synthetic_flight(
         elif name == "ATTITUDE":
             msg = mav.attitude_encode(t_ms, 0.01 * math.sin(t), 0.01 * math.cos(t), 0.1, 0.0, 0.0, 0.0)
         elif name == "ARC_INERTIA":
-            adapting = 0x7 if flying and armed else 0
-            msg = mav.arc_inertia_encode(t_ms, jhat, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], 0, adapting, 1, 0, 3)
+            converged, flags = _inertia_status(t, jhat, j_truth, scenario, axis_len)
+            frozen = flags & mavlink.ARC_INERTIA_FLAG_FROZEN_BY_MONITOR
+            adapting = 0x7 if flying and armed and not frozen and scenario != "zero" else 0
+            physical = sum(1 << k for k in range(3) if jhat[k] > 0.0)
+            msg = mav.arc_inertia_encode(t_ms, jhat, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], converged, adapting, 1, 0, 3,
+                                         flags, physical)
         elif name == "ARC_MASS":
             flags = mavlink.ARC_MASS_FLAG_LEARNING if flying else mavlink.ARC_MASS_FLAG_FALLBACK
             msg = mav.arc_mass_encode(t_ms, mass, variance, truth["kn"], m_truth * 9.80665 if flying else 0.0, 0, flags)
@@ -119,13 +154,17 @@ def synthetic_flight(
             meas = [r + 0.02 * (rng.random() - 0.5) for r in ref]
             msg = mav.arc_rate_loop_encode(t_ms, des, ref, meas, [0.0, 0.0, 0.0], m_truth * 9.80665 if flying else 0.0)
         elif name == "ARC_MONITOR":
-            msg = mav.arc_monitor_encode(t_ms, 0, 0.02, 0.08, 180.0, 0)
+            frozen = scenario == "frozen" and t >= FROZEN_AT
+            msg = mav.arc_monitor_encode(t_ms, mavlink.ARC_MONITOR_FLAG_ADAPTATION_FROZEN if frozen else 0,
+                                         0.02, 0.08, 180.0, 0)
         elif name == "NAMED_VALUE_FLOAT":
             for label, value in (("ARC_JXX", jhat[0]), ("ARC_JYY", jhat[1]), ("ARC_JZZ", jhat[2])):
                 out.append((t, pack(mav.named_value_float_encode(t_ms, label.encode(), value), mav)))
             msg = mav.named_value_float_encode(t_ms, b"ARC_MASS", mass)
         else:  # STATUSTEXT:text
-            msg = mav.statustext_encode(mavlink.MAV_SEVERITY_INFO, name.partition(":")[2].encode())
+            text = name.partition(":")[2]
+            severity = mavlink.MAV_SEVERITY_WARNING if "frozen" in text or "drift" in text else mavlink.MAV_SEVERITY_INFO
+            msg = mav.statustext_encode(severity, text.encode())
         out.append((t, pack(msg, mav)))
     return out
 

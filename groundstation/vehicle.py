@@ -19,6 +19,8 @@ from protocol.dialect import mavlink
 __all__ = [
     "AXES",
     "CONTROLLER_NAMES",
+    "INERTIA_FLAG_NAMES",
+    "INERTIA_STATES",
     "MASS_MODE_NAMES",
     "MODE_NAMES",
     "MODIFICATION_NAMES",
@@ -42,6 +44,15 @@ MONITOR_WARNINGS = (
     (mavlink.ARC_MONITOR_FLAG_GCS_LOST, "GCS lost"),
     (mavlink.ARC_MONITOR_FLAG_VEHICLE_LINK_LOST, "vehicle link lost"),
 )
+# ARC_INERTIA_FLAG bit -> name in ``watch --json`` (inertia_flags)
+INERTIA_FLAG_NAMES = (
+    (mavlink.ARC_INERTIA_FLAG_FROZEN_BY_MONITOR, "frozen_by_monitor"),
+    (mavlink.ARC_INERTIA_FLAG_IMPLAUSIBLE, "implausible"),
+    (mavlink.ARC_INERTIA_FLAG_ZERO, "zero"),
+    (mavlink.ARC_INERTIA_FLAG_STOPPED_BY_USER, "stopped_by_user"),
+)
+# What VehicleState.inertia_state(axis) returns (or None: not adapting, nothing flagged)
+INERTIA_STATES = ("converged", "learning", "frozen", "zero", "implausible", "stopped")
 MASS_FLAG_WARNINGS = (
     (mavlink.ARC_MASS_FLAG_IMPLAUSIBLE, "mass implausible"),
     (mavlink.ARC_MASS_FLAG_FALLBACK, "mass fallback"),
@@ -117,6 +128,8 @@ class VehicleState:
         self.excitation: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self.converged_mask = 0
         self.adapting_mask = 0
+        self.inertia_flags = 0   # ARC_INERTIA_FLAG; 0 from an onboard without the extension fields
+        self.physical_mask = 0   # ARC_AXIS bits of the physical principal moments (0 from such an onboard)
         self.controller: int | None = None
         self.modification: int | None = None
         self.param_count_inertia = 3
@@ -205,16 +218,53 @@ class VehicleState:
         out += [label for bit, label in MASS_FLAG_WARNINGS if self.mass_flags & bit and label not in out]
         return out
 
-    def axis_state(self, axis: int) -> str:
-        """converged (the vehicle says so), adapting, steady (the GCS sees it settled) or '' ."""
-        bit = 1 << axis
+    @property
+    def inertia_flag_names(self) -> list[str]:
+        """The ARC_INERTIA_FLAG bits set, by name (unknown bits as ``bit_N``)."""
+        known = [name for bit, name in INERTIA_FLAG_NAMES if self.inertia_flags & bit]
+        spare = self.inertia_flags & ~sum(bit for bit, _ in INERTIA_FLAG_NAMES)
+        return known + [f"bit_{n}" for n in range(8) if spare >> n & 1]
+
+    @property
+    def frozen(self) -> bool:
+        """Adaptation frozen by the drift/bursting monitor (ARC_INERTIA.flags)."""
+        return bool(self.inertia_flags & mavlink.ARC_INERTIA_FLAG_FROZEN_BY_MONITOR)
+
+    def inertia_state(self, axis: int) -> str | None:
+        """What the vehicle says of the estimate about ``axis``: one of INERTIA_STATES, or None.
+
+        stopped (by the user) > zero (feedback only) > implausible (this axis' moment not
+        physical) > frozen (by a monitor) > converged > learning (adapting); None when the axis
+        is neither adapting nor converged and nothing is flagged, or before any ARC_INERTIA.
+        """
+        if self.inertia is None:
+            return None
+        bit, flags = 1 << axis, self.inertia_flags
+        if flags & mavlink.ARC_INERTIA_FLAG_STOPPED_BY_USER:
+            return "stopped"
+        if flags & mavlink.ARC_INERTIA_FLAG_ZERO:
+            return "zero"
+        if flags & mavlink.ARC_INERTIA_FLAG_IMPLAUSIBLE and not self.physical_mask & bit:
+            return "implausible"
+        if flags & mavlink.ARC_INERTIA_FLAG_FROZEN_BY_MONITOR:
+            return "frozen"
         if self.converged_mask & bit:
             return "converged"
-        if self.axis_steady(axis):
-            return "steady"
         if self.adapting_mask & bit:
-            return "adapting"
-        return ""
+            return "learning"
+        return None
+
+    def converged(self, axis: int) -> bool:
+        """The vehicle says the estimate about ``axis`` converged, and nothing flagged overrides it."""
+        return self.inertia_state(axis) == "converged"
+
+    def axis_state(self, axis: int) -> str:
+        """What the overview shows: :meth:`inertia_state`, else steady (not adapting, and the GCS sees
+        the estimate settled), else '' ."""
+        state = self.inertia_state(axis)
+        if state is None and self.axis_steady(axis):
+            return "steady"
+        return state or ""
 
     def axis_steady(self, axis: int) -> bool:
         """The estimate moved less than STEADY_SPREAD (relative) over the last STEADY_WINDOW_S."""
@@ -301,6 +351,9 @@ class VehicleState:
         self.controller = msg.controller
         self.modification = msg.modification
         self.param_count_inertia = msg.param_count
+        # extension fields: a frame from an older onboard decodes them as 0 (absent on foreign objects)
+        self.inertia_flags = int(getattr(msg, "flags", 0) or 0)
+        self.physical_mask = int(getattr(msg, "physical", 0) or 0)
         self.inertia_history.append(self.t_vehicle, *j, *prod)
 
     def _arc_mass(self, msg, now: float):

@@ -9,8 +9,9 @@ import math
 from dataclasses import dataclass, field
 
 from groundstation.model import AXES, LinkStats, MASS_MODE_NAMES, VehicleState
+from protocol.dialect import mavlink
 
-__all__ = ["Line", "OverviewView", "fmt", "fmt_si", "overview", "summary"]
+__all__ = ["Line", "OverviewView", "fmt", "fmt_si", "inertia_status", "overview", "summary"]
 
 AXIS_NAMES = ("roll", "pitch", "yaw")
 INERTIA_LABELS = ("Jxx", "Jyy", "Jzz")
@@ -50,7 +51,8 @@ def fmt_sci(value: float | None, none: str = DASH) -> str:
 
 @dataclass(frozen=True)
 class Line:
-    """One row of a panel: label, value text, and a level (``ok``, ``warn``, ``bad``, ``dim``, ``""``)."""
+    """One row of a panel: label, value text, and a level (``ok``, ``warn``, ``alert``, ``bad``,
+    ``info``, ``dim``, ``""``: widgets.LEVEL_STYLES)."""
 
     label: str
     value: str
@@ -65,12 +67,42 @@ class OverviewView:
     estimates: list[Line] = field(default_factory=list)
     vehicle: list[Line] = field(default_factory=list)
     link: list[Line] = field(default_factory=list)
+    inertia_status: Line | None = None  # one full-width row about the estimate (frozen, zero, ...), or None
     cpu_trend: list[float] = field(default_factory=list)
     battery_trend: list[float] = field(default_factory=list)
 
 
-def _state_level(state: str) -> str:
-    return {"converged": "ok", "steady": "ok", "adapting": "warn"}.get(state, "dim")
+# axis state (VehicleState.axis_state) -> (word in the Estimates panel, level)
+AXIS_STATE_NOTES = {
+    "converged": ("converged", "ok"),
+    "steady": ("steady", "ok"),
+    "learning": ("learning", "warn"),
+    "frozen": ("frozen", "alert"),
+    "zero": ("feedback only", "info"),
+    "implausible": ("implausible", "bad"),
+    "stopped": ("stopped", "dim"),
+}
+
+
+def _state_note(state: str) -> tuple[str, str]:
+    return AXIS_STATE_NOTES.get(state, (state, "dim"))
+
+
+def inertia_status(v: VehicleState) -> Line | None:
+    """The row under the panels that says what a flagged estimate means for the flight, or None."""
+    states = {v.inertia_state(k) for k in range(3)}
+    implausible = "implausible" in states or v.inertia_flags & mavlink.ARC_INERTIA_FLAG_IMPLAUSIBLE
+    if "stopped" in states:
+        return Line("", "adaptation stopped by the user: P baseline", "dim")
+    if "zero" in states:
+        return Line("", "feedback only (no estimate): calibrate to learn it", "info")
+    if v.frozen and implausible:
+        return Line("", "frozen on an implausible estimate: calibrate / reset", "bad")
+    if v.frozen:
+        return Line("", "frozen by monitor: resumes on the next excitation (or calibrate / reset)", "alert")
+    if implausible:
+        return Line("", "implausible (not physical): calibrate / reset", "bad")
+    return None
 
 
 def _estimates(v: VehicleState, axis: int) -> list[Line]:
@@ -78,10 +110,10 @@ def _estimates(v: VehicleState, axis: int) -> list[Line]:
     j = v.inertia_estimate()
     for k, label in enumerate(INERTIA_LABELS):
         value = fmt_sci(j[k]) if j is not None else DASH
-        state = v.axis_state(k)
+        word, level = _state_note(v.axis_state(k))
         exc = v.excitation[k]
-        note = f"exc {exc:.2f}  {state}" if exc else state
-        lines.append(Line(label, f"{value} kg·m²" if j is not None else DASH, "", note, _state_level(state)))
+        note = f"exc {exc:.2f}  {word}" if exc else word
+        lines.append(Line(label, f"{value} kg·m²" if j is not None else DASH, "", note, level))
     if v.param_count_inertia == 6:
         lines.append(Line("J×", "  ".join(f"{lbl} {fmt_sci(p)}" for lbl, p in zip(PRODUCT_LABELS, v.products))))
     mass = v.mass_estimate()
@@ -154,6 +186,7 @@ def overview(v: VehicleState | None, link: LinkStats, now: float, *, axis: int =
     which = f" ({n_vehicles} vehicles: v for next)" if n_vehicles > 1 else ""
     view.title = f"vehicle {v.sysid} {v.type_name}{which}"
     view.estimates = _estimates(v, axis)
+    view.inertia_status = inertia_status(v)
     view.vehicle = _vehicle(v, now)
     view.cpu_trend = [s[1] for s in list(v.cpu_history.data)[-30:]]
     view.battery_trend = [s[1] for s in list(v.battery_history.data)[-30:] if math.isfinite(s[1])]
@@ -170,7 +203,9 @@ def summary(v: VehicleState | None, link: LinkStats, now: float) -> dict:
         "armed": v.armed if v is not None and v.heartbeats else None,
         "inertia_estimate": list(j) if j is not None else None,
         "inertia_products": list(v.products) if v is not None and v.param_count_inertia == 6 else None,
-        "converged": [bool(v.converged_mask >> k & 1) for k in range(3)] if v is not None else None,
+        "converged": [v.converged(k) for k in range(3)] if v is not None else None,
+        "inertia_state": [v.inertia_state(k) for k in range(3)] if v is not None and v.inertia is not None else None,
+        "inertia_flags": v.inertia_flag_names if v is not None and v.inertia is not None else None,
         "mass_estimate": v.mass_estimate() if v is not None else None,
         "mass_variance": v.mass_variance if v is not None else None,
         "kn_estimate": v.kn_estimate if v is not None else None,

@@ -12,7 +12,8 @@ from groundstation import views
 
 __all__ = ["CompactFormatter", "LEVEL_STYLES", "Panel", "Plot", "TextView", "limits", "render_lines"]
 
-LEVEL_STYLES = {"ok": "green", "warn": "yellow", "bad": "bold red", "dim": "dim", "": ""}
+LEVEL_STYLES = {"ok": "green", "warn": "yellow", "alert": "bold black on yellow", "bad": "bold red",
+                "info": "bold blue", "dim": "dim", "": ""}
 
 
 def render_lines(lines: list[views.Line], label_width: int = 8) -> Text:

@@ -210,7 +210,8 @@ def test_arc_demo_tui_comes_up_and_quitting_leaves_no_child(tmp_path):
                             env=env, start_new_session=True)
     os.close(slave)
     try:
-        screen = read_until(master, r"CPU\s+\d+\.\d %", 60)
+        # up to the battery row: the frame arrives in pieces, and the mass row is drawn just before it
+        screen = read_until(master, r"CPU\s+\d+\.\d %[\s\S]*battery", 60)
         assert screen is not None, "the demo TUI did not show a CPU load"
         for label in ("Jxx", "Jyy", "Jzz", "mass", "CPU", "battery"):
             assert label in screen

@@ -1,5 +1,7 @@
 """The ground station's vehicle-state model, fed with real encoded MAVLink frames (no screen, no sockets)."""
+import json
 import math
+import struct
 import subprocess
 import sys
 
@@ -87,11 +89,118 @@ def test_inertia_mass_and_the_named_value_mirror():
                  mav.arc_mass_encode(20, 0.298, 4e-6, 8.39e-6, 2.9, 1, 0b0110)], mav, t0=1.0)
     assert v.inertia_estimate() == pytest.approx((5.6e-3, 5.7e-3, 8.9e-3), rel=1e-6)
     assert v.products == pytest.approx((1e-5, 2e-5, 3e-5), rel=1e-6)
-    assert [v.axis_state(k) for k in range(3)] == ["converged", "adapting", "converged"]
+    assert [v.axis_state(k) for k in range(3)] == ["converged", "learning", "converged"]
     assert (v.controller_name, v.modification_name, v.param_count_inertia) == ("composite", "projection", 6)
     assert v.mass_estimate() == pytest.approx(0.298, rel=1e-6)
     assert v.warnings() == ["mass implausible", "mass fallback"]
     assert v.t_vehicle == pytest.approx(0.020)
+
+
+FROZEN, IMPLAUSIBLE = mavlink.ARC_INERTIA_FLAG_FROZEN_BY_MONITOR, mavlink.ARC_INERTIA_FLAG_IMPLAUSIBLE
+ZERO, STOPPED = mavlink.ARC_INERTIA_FLAG_ZERO, mavlink.ARC_INERTIA_FLAG_STOPPED_BY_USER
+
+
+def inertia(mav, flags, physical, *, converged=0b101, adapting=0b010, t_ms=10):
+    j = [0.0, 0.0, 0.0] if flags & ZERO else [5.6e-3, 5.6e-3, 8.9e-3]
+    return mav.arc_inertia_encode(t_ms, j, [0, 0, 0], [0, 0, 0], converged, adapting, 1, 0, 3, flags, physical)
+
+
+# flags, physical -> inertia_state, inertia_flags, converged (the message says converged 0b101, adapting 0b010)
+INERTIA_CASES = [
+    (0, 0b111, ["converged", "learning", "converged"], [], [True, False, True]),
+    (FROZEN, 0b111, ["frozen", "frozen", "frozen"], ["frozen_by_monitor"], [False, False, False]),
+    (IMPLAUSIBLE, 0b011, ["converged", "learning", "implausible"], ["implausible"], [True, False, False]),
+    (FROZEN | IMPLAUSIBLE, 0b011, ["frozen", "frozen", "implausible"], ["frozen_by_monitor", "implausible"],
+     [False, False, False]),
+    (ZERO, 0, ["zero", "zero", "zero"], ["zero"], [False, False, False]),
+    (ZERO | IMPLAUSIBLE, 0, ["zero", "zero", "zero"], ["implausible", "zero"], [False, False, False]),
+    (STOPPED, 0b111, ["stopped", "stopped", "stopped"], ["stopped_by_user"], [False, False, False]),
+    (FROZEN | IMPLAUSIBLE | ZERO | STOPPED, 0, ["stopped"] * 3,
+     ["frozen_by_monitor", "implausible", "zero", "stopped_by_user"], [False, False, False]),
+    (0x10, 0b111, ["converged", "learning", "converged"], ["bit_4"], [True, False, True]),  # a newer onboard's bit
+]
+
+
+@pytest.mark.parametrize("flags, physical, states, names, converged", INERTIA_CASES)
+def test_inertia_flags_decide_the_state_per_axis(flags, physical, states, names, converged):
+    mav, fleet = encoder(), Fleet()
+    feed(fleet, [inertia(mav, flags, physical)], mav)
+    v = fleet.vehicles[1]
+    assert (v.inertia_flags, v.physical_mask) == (flags, physical)
+    assert [v.inertia_state(k) for k in range(3)] == states
+    data = summary(v, fleet.link, 0.0)
+    assert (data["inertia_state"], data["inertia_flags"], data["converged"]) == (states, names, converged)
+    json.dumps(data, allow_nan=False)
+
+
+def test_every_flag_combination_has_a_known_state_and_frozen_is_never_converged():
+    mav, fleet = encoder(), Fleet()
+    for flags in range(16):
+        feed(fleet, [inertia(mav, flags, 0b111, converged=0b111, adapting=0b111, t_ms=10 + flags)], mav, t0=flags)
+        v = fleet.vehicles[1]
+        data = summary(v, fleet.link, float(flags))
+        assert set(data["inertia_state"]) <= {"converged", "learning", "frozen", "zero", "implausible", "stopped"}
+        assert len(data["inertia_flags"]) == bin(flags).count("1")
+        assert any(data["converged"]) == (flags & ~IMPLAUSIBLE == 0)  # all three moments physical here
+        view = overview(v, fleet.link, float(flags))
+        assert (view.inertia_status is None) == (flags == 0)
+        if flags & FROZEN and not flags & (ZERO | STOPPED):
+            assert "frozen" in view.inertia_status.value
+
+
+def test_not_adapting_and_nothing_flagged_is_null_and_no_message_is_null():
+    mav, fleet = encoder(), Fleet()
+    feed(fleet, [heartbeat(mav)], mav)
+    v = fleet.vehicles[1]
+    assert (summary(v, fleet.link, 0.0)["inertia_state"], summary(v, fleet.link, 0.0)["inertia_flags"]) == (None, None)
+    feed(fleet, [inertia(mav, 0, 0b111, converged=0, adapting=0)], mav, t0=1.0)
+    assert summary(v, fleet.link, 1.0)["inertia_state"] == [None, None, None]
+    assert summary(None, LinkStats(), 0.0)["inertia_state"] is None
+
+
+def old_onboard_frame(mav, msg) -> bytes:
+    """``msg`` framed as an onboard built before the extension fields sends it: the payload without
+    ``flags`` and ``physical`` (the CRC is the same: extensions are not in CRC_EXTRA)."""
+    frame = pack(msg, mav)
+    base = struct.calcsize("<I3f3f3fBBBBB")
+    header, payload = bytearray(frame[:10]), frame[10:10 + frame[1]][:base]
+    header[1] = len(payload)
+    crc = mavlink.x25crc(bytes(header[1:]) + payload)
+    crc.accumulate(struct.pack("B", msg.crc_extra))
+    return bytes(header) + payload + struct.pack("<H", crc.crc)
+
+
+def test_an_old_onboard_message_without_the_extension_fields_still_parses():
+    mav, fleet = encoder(), Fleet()
+    msg = mav.arc_inertia_encode(10, [5.6e-3, 5.7e-3, 8.9e-3], [0, 0, 0], [0, 0, 0], 0b001, 0b110, 1, 0, 3, 0xFF, 0xFF)
+    frame = old_onboard_frame(mav, msg)
+    assert len(frame) == len(pack(msg, encoder())) - 2
+    (out,) = mavlink.MAVLink(None).parse_buffer(frame)
+    fleet.handle(out, 0.0)
+    v = fleet.vehicles[1]
+    assert v.inertia_estimate() == pytest.approx((5.6e-3, 5.7e-3, 8.9e-3), rel=1e-6)
+    assert (v.inertia_flags, v.physical_mask) == (0, 0)
+    data = summary(v, fleet.link, 0.0)
+    assert data["inertia_state"] == ["converged", "learning", "learning"]
+    assert (data["inertia_flags"], data["converged"]) == ([], [True, False, False])
+
+
+@pytest.mark.parametrize("scenario, state, flags", [
+    ("converged", "converged", []), ("frozen", "frozen", ["frozen_by_monitor"]), ("zero", "zero", ["zero"]),
+])
+def test_synthetic_scenarios_end_in_their_state(scenario, state, flags):
+    records = synthetic_flight(30.0, scenario=scenario)
+    fleet, parser = Fleet(), mavlink.MAVLink(None)
+    for t, frame in records:
+        for msg in parser.parse_buffer(frame):
+            fleet.handle(msg, t)
+    v = fleet.vehicles[1]
+    data = summary(v, fleet.link, records[-1][0])
+    assert (data["inertia_state"], data["inertia_flags"]) == ([state] * 3, flags)
+    assert data["converged"] == [scenario == "converged"] * 3
+    if scenario == "frozen":
+        texts = [m.text for m in v.messages]
+        assert texts.count("ARC: adaptation frozen; resumes on excitation") == 2  # at the trip and 10 s later
 
 
 def test_nan_estimates_do_not_replace_good_ones():

@@ -5,7 +5,7 @@ the clock is frozen; the link thread is not started and the cursor does not blin
 screens are the same on every run. Update with ``pytest --snapshot-update`` after checking them.
 """
 from groundstation.app import ArcGcsApp
-from groundstation.replay import replayed_station
+from groundstation.replay import replayed_station, synthetic_flight
 
 SIZE = (80, 24)
 
@@ -32,13 +32,25 @@ def keys(*pressed):
     return run_before
 
 
-def app():
-    station, _clock = replayed_station()
+def app(scenario="converged"):
+    records = None if scenario == "converged" else synthetic_flight(30.0, scenario=scenario)
+    station, _clock = replayed_station(records)
     return ArcGcsApp(station, start_link=False, blink=False)
 
 
 def test_overview(snap_compare):
+    """The estimates converged after the calibration: green."""
     assert snap_compare(app(), terminal_size=SIZE, run_before=keys())
+
+
+def test_overview_frozen(snap_compare):
+    """The monitor froze adaptation: every axis says so, and a row says how it comes back."""
+    assert snap_compare(app("frozen"), terminal_size=SIZE, run_before=keys())
+
+
+def test_overview_zero(snap_compare):
+    """No calibration flown: the estimate is zero, the rate loop on feedback alone."""
+    assert snap_compare(app("zero"), terminal_size=SIZE, run_before=keys())
 
 
 def test_tracking(snap_compare):

@@ -29,6 +29,7 @@ class OverviewTab(ArcTab):
     #vehicle-box Static.row { width: 1fr; }
     #vehicle-box Sparkline { width: 8; height: 1; margin-left: 1; }
     #link { height: 4; }
+    #inertia-status { height: 1; padding: 0 1; display: none; }
     """
 
     def compose(self) -> ComposeResult:
@@ -45,6 +46,7 @@ class OverviewTab(ArcTab):
                             elif i == 3:
                                 yield Sparkline([], id="battery-trend")
                 yield Panel("Link", id="link")
+        yield TextView(id="inertia-status")
         yield TextView(id="inertia-title", classes="plot-title")
         yield Plot(id="inertia-plot")
 
@@ -68,6 +70,10 @@ class OverviewTab(ArcTab):
         if list(bat.data or []) != view.battery_trend:
             bat.data = list(view.battery_trend)
         self.query_one("#link", Panel).show(render_lines(view.link, 5))
+        status = self.query_one("#inertia-status", TextView)
+        status.display = view.inertia_status is not None
+        if view.inertia_status is not None:
+            status.show(render_lines([view.inertia_status], 0))
         title = Text("Inertia estimates, kg·m²  ", style="bold")
         for label, style in zip(views.INERTIA_LABELS, J_STYLES):
             title.append(f"── {label} ", style=style)
