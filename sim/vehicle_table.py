@@ -112,17 +112,21 @@ class _Table:
             raise self.err(k, f"must be {what}, got {got}")
         out = []
         for i, e in enumerate(v):
-            if isinstance(e, bool) or not isinstance(e, (int, float)):
-                raise self.err(k, f"element {i} must be a number, got {_typename(e)} {_fmt(e)}")
-            if not math.isfinite(e):
-                raise self.err(k, f"element {i} must be finite, got {_fmt(e)}")
-            msg = self._range_msg(e, unit, gt, ge, None, None)
-            if msg:
-                raise self.err(k, f"element {i} {msg}")
+            self._check_element(k, i, e, unit, gt, ge, None)
             if max_abs is not None and abs(e) > max_abs:
                 raise self.err(k, f"element {i} must be within +-{max_abs:g} {unit}, got {_fmt(e)}")
             out.append(float(e))
         return tuple(out)
+
+    def _check_element(self, k, i, e, unit, gt, ge, le) -> None:
+        """Element i of an array: a finite number within the bounds (as `number` checks one)."""
+        if isinstance(e, bool) or not isinstance(e, (int, float)):
+            raise self.err(k, f"element {i} must be a number, got {_typename(e)} {_fmt(e)}")
+        if not math.isfinite(e):
+            raise self.err(k, f"element {i} must be finite, got {_fmt(e)}")
+        msg = self._range_msg(e, unit, gt, ge, None, le)
+        if msg:
+            raise self.err(k, f"element {i} {msg}")
 
     def boolean(self, k, *, default=_REQUIRED) -> bool:
         v = self._get(k, default, "true or false")
@@ -143,13 +147,7 @@ class _Table:
             raise self.err(k, f"must be {what}, got {got}")
         out = []
         for i, e in enumerate(v):
-            if isinstance(e, bool) or not isinstance(e, (int, float)):
-                raise self.err(k, f"element {i} must be a number, got {_typename(e)} {_fmt(e)}")
-            if not math.isfinite(e):
-                raise self.err(k, f"element {i} must be finite, got {_fmt(e)}")
-            msg = self._range_msg(e, unit, gt, None, None, le)
-            if msg:
-                raise self.err(k, f"element {i} {msg}")
+            self._check_element(k, i, e, unit, gt, None, le)
             out.append(float(e))
         return tuple(out)
 
