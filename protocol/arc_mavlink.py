@@ -458,6 +458,18 @@ enums["ARC_INERTIA_FLAG"][8] = EnumEntry("ARC_INERTIA_FLAG_STOPPED_BY_USER", """
 ARC_INERTIA_FLAG_ENUM_END = 9
 enums["ARC_INERTIA_FLAG"][9] = EnumEntry("ARC_INERTIA_FLAG_ENUM_END", """""")
 
+# ARC_MOTOR_TAU_SOURCE
+enums["ARC_MOTOR_TAU_SOURCE"] = Enum()
+enums["ARC_MOTOR_TAU_SOURCE"].bitmask = False
+ARC_MOTOR_TAU_SOURCE_PARAMETER = 0
+enums["ARC_MOTOR_TAU_SOURCE"][0] = EnumEntry("ARC_MOTOR_TAU_SOURCE_PARAMETER", """The parameter ARC_MOT_TAU, set explicitly (or the prior while nothing is identified yet).""")
+ARC_MOTOR_TAU_SOURCE_ESC = 1
+enums["ARC_MOTOR_TAU_SOURCE"][1] = EnumEntry("ARC_MOTOR_TAU_SOURCE_ESC", """Identified from the commands and the ESC telemetry's rotor speeds.""")
+ARC_MOTOR_TAU_SOURCE_RATES = 2
+enums["ARC_MOTOR_TAU_SOURCE"][2] = EnumEntry("ARC_MOTOR_TAU_SOURCE_RATES", """Identified from the commanded torque and the body-rate response (no ESC telemetry).""")
+ARC_MOTOR_TAU_SOURCE_ENUM_END = 3
+enums["ARC_MOTOR_TAU_SOURCE"][3] = EnumEntry("ARC_MOTOR_TAU_SOURCE_ENUM_END", """""")
+
 # MAV_CMD
 enums["MAV_CMD"] = Enum()
 enums["MAV_CMD"].bitmask = False
@@ -6453,6 +6465,7 @@ MAVLINK_MSG_ID_ARC_INERTIA = 46000
 MAVLINK_MSG_ID_ARC_MASS = 46001
 MAVLINK_MSG_ID_ARC_RATE_LOOP = 46002
 MAVLINK_MSG_ID_ARC_MONITOR = 46003
+MAVLINK_MSG_ID_ARC_ACTUATOR = 46004
 MAVLINK_MSG_ID_SYS_STATUS = 1
 MAVLINK_MSG_ID_SYSTEM_TIME = 2
 MAVLINK_MSG_ID_PING = 4
@@ -6890,6 +6903,54 @@ class MAVLink_arc_monitor_message(MAVLink_message):
 # Define name on the class for backwards compatibility (it is now msgname).
 # Done with setattr to hide the class variable from mypy.
 setattr(MAVLink_arc_monitor_message, "name", mavlink_msg_deprecated_name_property())
+
+
+class MAVLink_arc_actuator_message(MAVLink_message):
+    """
+    What the onboard has learnt about its actuators and the rotors'
+    aerodynamics: the motor time constant of the actuator model, and
+    the per-axis damping D and torque bias b of the rotational model
+    tau = J w' + w x J w + D w + b.
+    """
+
+    id = MAVLINK_MSG_ID_ARC_ACTUATOR
+    msgname = "ARC_ACTUATOR"
+    fieldnames = ["time_boot_ms", "damping", "bias", "motor_tau", "motor_tau_estimate", "motor_tau_rel_std", "motor_tau_source", "motor_tau_identified"]
+    ordered_fieldnames = ["time_boot_ms", "damping", "bias", "motor_tau", "motor_tau_estimate", "motor_tau_rel_std", "motor_tau_source", "motor_tau_identified"]
+    fieldtypes = ["uint32_t", "float", "float", "float", "float", "float", "uint8_t", "uint8_t"]
+    fielddisplays_by_name: Dict[str, str] = {}
+    fieldenums_by_name: Dict[str, str] = {"motor_tau_source": "ARC_MOTOR_TAU_SOURCE"}
+    fieldunits_by_name: Dict[str, str] = {"time_boot_ms": "ms", "damping": "Nm.s/rad", "bias": "Nm", "motor_tau": "s", "motor_tau_estimate": "s"}
+    native_format = bytearray(b"<IfffffBB")
+    orders = [0, 1, 2, 3, 4, 5, 6, 7]
+    lengths = [1, 3, 3, 1, 1, 1, 1, 1]
+    array_lengths = [0, 3, 3, 0, 0, 0, 0, 0]
+    crc_extra = 36
+    unpacker = struct.Struct("<I3f3ffffBB")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, time_boot_ms: int, damping: Sequence[float], bias: Sequence[float], motor_tau: float, motor_tau_estimate: float, motor_tau_rel_std: float, motor_tau_source: int, motor_tau_identified: int):
+        MAVLink_message.__init__(self, MAVLink_arc_actuator_message.id, MAVLink_arc_actuator_message.msgname)
+        self._fieldnames = MAVLink_arc_actuator_message.fieldnames
+        self._instance_field = MAVLink_arc_actuator_message.instance_field
+        self._instance_offset = MAVLink_arc_actuator_message.instance_offset
+        self.time_boot_ms = time_boot_ms
+        self.damping = damping
+        self.bias = bias
+        self.motor_tau = motor_tau
+        self.motor_tau_estimate = motor_tau_estimate
+        self.motor_tau_rel_std = motor_tau_rel_std
+        self.motor_tau_source = motor_tau_source
+        self.motor_tau_identified = motor_tau_identified
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_boot_ms, self.damping[0], self.damping[1], self.damping[2], self.bias[0], self.bias[1], self.bias[2], self.motor_tau, self.motor_tau_estimate, self.motor_tau_rel_std, self.motor_tau_source, self.motor_tau_identified), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_arc_actuator_message, "name", mavlink_msg_deprecated_name_property())
 
 
 class MAVLink_sys_status_message(MAVLink_message):
@@ -16970,6 +17031,7 @@ mavlink_map: Dict[int, Type[MAVLink_message]] = {
     MAVLINK_MSG_ID_ARC_MASS: MAVLink_arc_mass_message,
     MAVLINK_MSG_ID_ARC_RATE_LOOP: MAVLink_arc_rate_loop_message,
     MAVLINK_MSG_ID_ARC_MONITOR: MAVLink_arc_monitor_message,
+    MAVLINK_MSG_ID_ARC_ACTUATOR: MAVLink_arc_actuator_message,
     MAVLINK_MSG_ID_SYS_STATUS: MAVLink_sys_status_message,
     MAVLINK_MSG_ID_SYSTEM_TIME: MAVLink_system_time_message,
     MAVLINK_MSG_ID_PING: MAVLink_ping_message,
@@ -17737,6 +17799,44 @@ class MAVLink(object):
 
         """
         self.send(self.arc_monitor_encode(time_boot_ms, flags, torque_bound, torque_available, cycle_us_p99, signing_rejected), force_mavlink1=force_mavlink1)
+
+    def arc_actuator_encode(self, time_boot_ms: int, damping: Sequence[float], bias: Sequence[float], motor_tau: float, motor_tau_estimate: float, motor_tau_rel_std: float, motor_tau_source: int, motor_tau_identified: int) -> MAVLink_arc_actuator_message:
+        """
+        What the onboard has learnt about its actuators and the rotors'
+        aerodynamics: the motor time constant of the actuator model,
+        and the per-axis damping D and torque bias b of the rotational
+        model tau = J w' + w x J w + D w + b.
+
+        time_boot_ms              : Timestamp (time since system boot, from the vehicle link clock). [ms] (type:uint32_t)
+        damping                   : Estimated linear rate damping D per body axis (x, y, z); 0 while damping estimation is off. [Nm.s/rad] (type:float)
+        bias                      : Estimated constant torque bias b per body axis (x, y, z); 0 while bias estimation is off. [Nm] (type:float)
+        motor_tau                 : Motor time constant the rate law's actuator model uses now. [s] (type:float)
+        motor_tau_estimate        : Latest identified motor time constant; NaN while none has been identified. [s] (type:float)
+        motor_tau_rel_std         : Relative standard deviation of motor_tau_estimate; NaN while none has been identified. (type:float)
+        motor_tau_source          : Where motor_tau comes from. (type:uint8_t, values:ARC_MOTOR_TAU_SOURCE)
+        motor_tau_identified        : 1 while the time-constant estimator's latest fit is identified, else 0. (type:uint8_t)
+
+        """
+        return MAVLink_arc_actuator_message(time_boot_ms, damping, bias, motor_tau, motor_tau_estimate, motor_tau_rel_std, motor_tau_source, motor_tau_identified)
+
+    def arc_actuator_send(self, time_boot_ms: int, damping: Sequence[float], bias: Sequence[float], motor_tau: float, motor_tau_estimate: float, motor_tau_rel_std: float, motor_tau_source: int, motor_tau_identified: int, force_mavlink1: bool = False) -> None:
+        """
+        What the onboard has learnt about its actuators and the rotors'
+        aerodynamics: the motor time constant of the actuator model,
+        and the per-axis damping D and torque bias b of the rotational
+        model tau = J w' + w x J w + D w + b.
+
+        time_boot_ms              : Timestamp (time since system boot, from the vehicle link clock). [ms] (type:uint32_t)
+        damping                   : Estimated linear rate damping D per body axis (x, y, z); 0 while damping estimation is off. [Nm.s/rad] (type:float)
+        bias                      : Estimated constant torque bias b per body axis (x, y, z); 0 while bias estimation is off. [Nm] (type:float)
+        motor_tau                 : Motor time constant the rate law's actuator model uses now. [s] (type:float)
+        motor_tau_estimate        : Latest identified motor time constant; NaN while none has been identified. [s] (type:float)
+        motor_tau_rel_std         : Relative standard deviation of motor_tau_estimate; NaN while none has been identified. (type:float)
+        motor_tau_source          : Where motor_tau comes from. (type:uint8_t, values:ARC_MOTOR_TAU_SOURCE)
+        motor_tau_identified        : 1 while the time-constant estimator's latest fit is identified, else 0. (type:uint8_t)
+
+        """
+        self.send(self.arc_actuator_encode(time_boot_ms, damping, bias, motor_tau, motor_tau_estimate, motor_tau_rel_std, motor_tau_source, motor_tau_identified), force_mavlink1=force_mavlink1)
 
     def sys_status_encode(self, onboard_control_sensors_present: int, onboard_control_sensors_enabled: int, onboard_control_sensors_health: int, load: int, voltage_battery: int, current_battery: int, battery_remaining: int, drop_rate_comm: int, errors_comm: int, errors_count1: int, errors_count2: int, errors_count3: int, errors_count4: int, onboard_control_sensors_present_extended: int = 0, onboard_control_sensors_enabled_extended: int = 0, onboard_control_sensors_health_extended: int = 0) -> MAVLink_sys_status_message:
         """

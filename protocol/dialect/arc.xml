@@ -115,6 +115,18 @@
         <description>Adaptation is off by the user's choice (P baseline controller).</description>
       </entry>
     </enum>
+    <enum name="ARC_MOTOR_TAU_SOURCE">
+      <description>Where the motor time constant the rate law's actuator model uses comes from (ARC_ACTUATOR.motor_tau_source).</description>
+      <entry value="0" name="ARC_MOTOR_TAU_SOURCE_PARAMETER">
+        <description>The parameter ARC_MOT_TAU, set explicitly (or the prior while nothing is identified yet).</description>
+      </entry>
+      <entry value="1" name="ARC_MOTOR_TAU_SOURCE_ESC">
+        <description>Identified from the commands and the ESC telemetry's rotor speeds.</description>
+      </entry>
+      <entry value="2" name="ARC_MOTOR_TAU_SOURCE_RATES">
+        <description>Identified from the commanded torque and the body-rate response (no ESC telemetry).</description>
+      </entry>
+    </enum>
     <enum name="MAV_CMD">
       <description>ARC's own commands (COMMAND_LONG), ids 46100-46109.</description>
       <entry value="46100" name="MAV_CMD_ARC_KN_CALIBRATE" hasLocation="false" isDestination="false">
@@ -200,6 +212,17 @@
       <field type="float" name="torque_available" units="Nm">Torque the actuators can deliver about the weakest axis.</field>
       <field type="float" name="cycle_us_p99" units="us">99th percentile of the control cycle's computation time.</field>
       <field type="uint32_t" name="signing_rejected">Number of packets rejected for a bad or missing signature since boot.</field>
+    </message>
+    <message id="46004" name="ARC_ACTUATOR">
+      <description>What the onboard has learnt about its actuators and the rotors' aerodynamics: the motor time constant of the actuator model, and the per-axis damping D and torque bias b of the rotational model tau = J w' + w x J w + D w + b.</description>
+      <field type="uint32_t" name="time_boot_ms" units="ms">Timestamp (time since system boot, from the vehicle link clock).</field>
+      <field type="float[3]" name="damping" units="Nm.s/rad">Estimated linear rate damping D per body axis (x, y, z); 0 while damping estimation is off.</field>
+      <field type="float[3]" name="bias" units="Nm">Estimated constant torque bias b per body axis (x, y, z); 0 while bias estimation is off.</field>
+      <field type="float" name="motor_tau" units="s">Motor time constant the rate law's actuator model uses now.</field>
+      <field type="float" name="motor_tau_estimate" units="s">Latest identified motor time constant; NaN while none has been identified.</field>
+      <field type="float" name="motor_tau_rel_std">Relative standard deviation of motor_tau_estimate; NaN while none has been identified.</field>
+      <field type="uint8_t" name="motor_tau_source" enum="ARC_MOTOR_TAU_SOURCE">Where motor_tau comes from.</field>
+      <field type="uint8_t" name="motor_tau_identified">1 while the time-constant estimator's latest fit is identified, else 0.</field>
     </message>
   </messages>
 </mavlink>
