@@ -120,11 +120,14 @@ def _fly_with_update(seed, name, value, phase, u):
     return core
 
 
-def test_fifty_random_gain_updates_in_flight_stay_within_2_percent():
+# Five flights of ten, so that parallel test workers share the fifty.
+@pytest.mark.parametrize("share", range(5))
+def test_fifty_random_gain_updates_in_flight_stay_within_2_percent(share):
     draws = _draws()
     assert len(draws) == 50
     failures = []
-    for k, (name, value, phase, u) in enumerate(draws):
+    for k in range(share, len(draws), 5):
+        name, value, phase, u = draws[k]
         core = _fly_with_update(k, name, value, phase, u)
         err = [100.0 * (e - t) / t for e, t in zip(core.mrac.estimate, TRUE)]
         if core.monitor_trips or not max(abs(x) for x in err) <= 2.0:
