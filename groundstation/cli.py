@@ -1,7 +1,7 @@
 """arc-gcs: the ARC ground station, as a TUI or as headless commands on the same client code.
 
     arc-gcs [CONNECTION ...]                               the TUI (default udpin:0.0.0.0:14550; several links)
-    arc-gcs [CONNECTION] param list [--filter TEXT]|get NAME|set NAME VALUE|save FILE|load FILE|defaults
+    arc-gcs [CONNECTION] param list [--filter TEXT]|get NAME|set NAME VALUE|save FILE|load FILE [--yes]|defaults
     arc-gcs [CONNECTION] cmd arm|disarm|takeoff [ALT]|land|calibrate [--wait]|stop-calibration|reset
                              |controller NAME
     arc-gcs [CONNECTION] watch [--json] [--duration S]
@@ -72,7 +72,10 @@ def build_parser() -> argparse.ArgumentParser:
     ps.add_argument("value")
     ps.add_argument("--force", action="store_true", help="send even if the local table refuses it")
     psub.add_parser("save", help="save every parameter to a file (MAVProxy format)").add_argument("file")
-    psub.add_parser("load", help="send the values of a parameter file that differ").add_argument("file")
+    pload = psub.add_parser("load", help="show how a parameter file (QGroundControl or MAVProxy format) differs "
+                                         "from the vehicle's values, ask, then send the differences")
+    pload.add_argument("file")
+    pload.add_argument("--yes", action="store_true", help="send without asking")
     psub.add_parser("defaults", help="set every parameter to its default")
 
     c = sub.add_parser("cmd", help="send a command and wait for its COMMAND_ACK")
@@ -217,11 +220,7 @@ def run_param(station, args, out) -> int:
         return OK
     if sub in ("load", "defaults"):
         if sub == "load":
-            try:
-                with station.lock:
-                    sent, refused = v.params.load(args.file, station.clock())
-            except (OSError, ValueError) as e:
-                raise Failure(f"cannot load {args.file}: {e}") from None
+            sent, refused = _load_confirmed(station, v, args, out)
         else:
             with station.lock:
                 sent, refused = v.params.revert_to_defaults(station.clock()), []
@@ -234,6 +233,43 @@ def run_param(station, args, out) -> int:
         print(f"{len(sent)} changed", file=out)
         return OK
     raise Failure(f"unknown param command {sub}", USAGE)
+
+
+def _load_confirmed(station, v, args, out):
+    """param load: the differences against the vehicle's values, a confirmation (unless --yes),
+    then PARAM_SET of each difference; (sent, refused)."""
+    from protocol.param_client import format_value
+
+    try:
+        with station.lock:
+            changes, refused = v.params.differences(args.file)
+    except (OSError, ValueError) as e:
+        raise Failure(f"cannot load {args.file}: {e}") from None
+    for name, current, value in changes:
+        print(f"{name:<16} {'-' if current is None else format_value(current):>12} -> {format_value(value)}", file=out)
+    for name, reason in refused:
+        print(f"{name:<16} refused: {reason}", file=out)
+    if not changes:
+        return [], refused
+    if not args.yes:
+        prompt = f"send {len(changes)} change(s) to vehicle {v.sysid}? [y/N] "
+        print(prompt, end="", file=out, flush=True)
+        try:
+            answer = input()
+        except (EOFError, OSError):  # no terminal to ask on
+            answer = ""
+        if answer.strip().lower() not in ("y", "yes"):
+            raise Failure("nothing sent: not confirmed (--yes sends without asking)", REFUSED)
+    sent = []
+    with station.lock:
+        now = station.clock()
+        for name, _current, value in changes:
+            ok, reason = v.params.set(name, value, now)
+            if ok:
+                sent.append(name)
+            else:
+                refused.append((name, reason))
+    return sent, refused
 
 
 def run_cmd(station, args, out) -> int:

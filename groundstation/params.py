@@ -13,15 +13,43 @@ and sends what it returns, so the same code serves the TUI and the headless CLI.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from os import PathLike
 
-from protocol.param_client import ParamClient, load_params, save_params
+from protocol.param_client import ParamClient, save_params
 from protocol.params import PARAMS, ParamDef, ParamErrorCode, by_name, coerce, float32, validate
 
-__all__ = ["FetchEvent", "ParamEdit", "ParamEvent", "ParamRow", "ParamSync"]
+__all__ = ["FetchEvent", "ParamEdit", "ParamEvent", "ParamRow", "ParamSync", "read_param_file"]
 
 PENDING, CONFIRMED, FAILED = "pending", "confirmed", "failed"
+
+
+def read_param_file(path: str | PathLike) -> dict[str, float]:
+    """``{name: value}`` of a parameter file in either format the ground stations write:
+    QGroundControl's (``SYSID<TAB>COMPID<TAB>NAME<TAB>VALUE<TAB>TYPE`` per line) or MAVProxy's
+    (``NAME VALUE``, also ``NAME,VALUE``, hexadecimal ``0x..`` too); ``#`` starts a comment.
+    ValueError names the bad line."""
+    values: dict[str, float] = {}
+    with open(path, encoding="ascii", errors="replace") as f:
+        for lineno, line in enumerate(f, 1):
+            words = line.split("#", 1)[0].replace(",", " ").split()
+            if not words:
+                continue
+            if len(words) == 5:  # QGroundControl: vehicle id, component id, name, value, MAV_PARAM_TYPE
+                if not all(w.isdigit() for w in (words[0], words[1], words[4])):
+                    raise ValueError(f"{path}:{lineno}: expected 'SYSID COMPID NAME VALUE TYPE', got {line.strip()!r}")
+                name, text = words[2], words[3]
+            elif len(words) == 2:
+                name, text = words
+            else:
+                raise ValueError(f"{path}:{lineno}: expected 'NAME VALUE' or 'SYSID COMPID NAME VALUE TYPE', "
+                                 f"got {line.strip()!r}")
+            try:
+                values[name] = float(int(text, 16)) if text.lower().startswith("0x") else float(text)
+            except ValueError:
+                raise ValueError(f"{path}:{lineno}: {text!r} is not a number") from None
+    return values
 IDLE, FETCHING, COMPLETE = "idle", "fetching", "complete"
 
 
@@ -256,21 +284,42 @@ class ParamSync:
         save_params(path, self.values, self.table)
         return len(self.values)
 
+    def differences(self, path: str | PathLike) -> tuple[list[tuple[str, float | None, float]], list[tuple[str, str]]]:
+        """What loading the file would change: ([(name, current or None, new)], [(name, reason refused)]),
+        without sending anything. Refused: a value the table refuses, or a name the vehicle does not have.
+
+        Raises ValueError for a malformed file (naming the line) and OSError when it cannot be read.
+        """
+        changes, refused = [], []
+        for name, value in read_param_file(path).items():
+            defn = self.definition(name)
+            current = self.values.get(name)
+            if not math.isfinite(value):
+                refused.append((name, f"{value!r} is not a finite number"))
+                continue
+            if defn is not None:
+                ok, _code, reason = validate(name, value, self.table)
+                if not ok:
+                    refused.append((name, reason))
+                    continue
+                if current is not None and coerce(defn, value) == current:
+                    continue
+            elif current is None:
+                refused.append((name, f"no parameter named {name!r}"))
+                continue
+            elif float32(value) == float32(current):
+                continue
+            changes.append((name, current, value))
+        return changes, refused
+
     def load(self, path: str | PathLike, now: float) -> tuple[list[str], list[tuple[str, str]]]:
         """Send the file's values that differ from the vehicle's; return (sent, [(name, reason refused)]).
 
         Raises ValueError for a malformed file (naming the line) and OSError when it cannot be read.
         """
-        sent, refused = [], []
-        for name, value in load_params(path).items():
-            defn = self.definition(name)
-            current = self.values.get(name)
-            if current is not None:
-                if defn is not None:
-                    if validate(name, value, self.table)[0] and coerce(defn, value) == current:
-                        continue
-                elif float32(value) == float32(current):
-                    continue
+        changes, refused = self.differences(path)
+        sent = []
+        for name, _current, value in changes:
             ok, reason = self.set(name, value, now)
             if ok:
                 sent.append(name)

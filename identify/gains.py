@@ -53,7 +53,7 @@ import numpy as np
 
 from identify.model import AXES, AxisModel
 
-__all__ = ["Plant", "Check", "compute_pid_gmvc", "discretise", "closed_loop_check", "design_px4",
+__all__ = ["Plant", "Pid", "Check", "compute_pid_gmvc", "format_param_file", "write_param_file", "discretise", "closed_loop_check", "design_px4",
            "design_ardupilot", "design_arc", "RISE_TOLERANCE", "MAX_OVERSHOOT", "MIN_PHASE_MARGIN_DEG"]
 
 RISE_TOLERANCE = 0.20          # rise time within 20 % of the target
@@ -216,7 +216,7 @@ def discretise(plant: Plant, dt: float):
 
 # ====================================================================== the loop, simulated and in frequency
 @dataclass(frozen=True)
-class _Pid:
+class Pid:
     """One discrete PID as an autopilot runs it each step h (see the module docstring)."""
     p: float
     i: float
@@ -235,7 +235,7 @@ def _alpha(cutoff_hz: float, h: float) -> float:
     return h / (h + rc)
 
 
-def _pid_frequency(pid: _Pid, z: np.ndarray, h: float) -> np.ndarray:
+def _pid_frequency(pid: Pid, z: np.ndarray, h: float) -> np.ndarray:
     """C(z) of the feedback path (u = -C y for r = 0), as the step simulation runs it."""
     zi = 1.0 / z
     filt = _alpha(pid.d_cutoff_hz, h) / (1.0 - (1.0 - _alpha(pid.d_cutoff_hz, h)) * zi)
@@ -269,7 +269,7 @@ def _margins(loop: np.ndarray, w: np.ndarray):
     return pm, gm, wc
 
 
-def _simulate_pid(pid: _Pid, num, den, whole: int, h: float, seconds: float) -> np.ndarray:
+def _simulate_pid(pid: Pid, num, den, whole: int, h: float, seconds: float) -> np.ndarray:
     """Unit rate step response y[k] of the sampled loop (exact at the samples)."""
     n = int(round(seconds / h))
     y = np.zeros(n)
@@ -320,14 +320,17 @@ def _closed_loop_stable(c_num, c_den, num, den, whole: int) -> bool:
 
 
 def _pid_polynomials(pid, h: float):
-    """C(q^-1) = N_c / D_c of the feedback path of ``_Pid``: P + I h q^-1 / (1 - q^-1) + D F (1 - q^-1) / h,
-    F = alpha / (1 - (1 - alpha) q^-1) the derivative's low-pass."""
+    """C(q^-1) = N_c / D_c of the feedback path of ``Pid``: P + I h q^-1 / (1 - q^-1) + D F (1 - q^-1) / h,
+    F = alpha / (1 - (1 - alpha) q^-1) the derivative's low-pass (no integrator factor when I = 0,
+    so that no pole at z = 1 is cancelled in the characteristic polynomial)."""
     al = _alpha(pid.d_cutoff_hz, h)
-    integ = np.array([1.0, -1.0])
+    diff = np.array([1.0, -1.0])
     filt = np.array([1.0, -(1.0 - al)])
-    c_den = np.convolve(integ, filt)
+    if pid.i == 0.0:
+        return pid.p * filt + pid.d * al / h * diff, filt
+    c_den = np.convolve(diff, filt)
     c_num = (pid.p * c_den + np.convolve([0.0, pid.i * h], filt)
-             + pid.d * al / h * np.convolve(integ, integ))
+             + pid.d * al / h * np.convolve(diff, diff))
     return c_num, c_den
 
 
@@ -356,7 +359,7 @@ def _frequency_grid(h: float) -> np.ndarray:
     return np.logspace(-2.0, math.log10(0.999 * math.pi / h), 3000)
 
 
-def closed_loop_check(plant: Plant, pid: _Pid, loop_rate_hz: float, target_rise_time_s: float,
+def closed_loop_check(plant: Plant, pid: Pid, loop_rate_hz: float, target_rise_time_s: float,
                       seconds: float = 2.0, assumptions=()) -> Check:
     """Step figures and margins of ``pid`` around ``plant`` sampled at ``loop_rate_hz``."""
     h = 1.0 / loop_rate_hz
@@ -410,13 +413,13 @@ def _search(fn, lo: float, hi: float, target: float, increasing: bool = True, it
 
 # ====================================================================== PX4 and ArduPilot
 def _gmvc_pid(plant: Plant, sigma: float, model_dt: float, d_on_error: bool, d_cutoff: float,
-              target_cutoff: float, feed_forward: bool, i_scale: float = 1.0) -> _Pid:
+              target_cutoff: float, feed_forward: bool, i_scale: float = 1.0) -> Pid:
     num, den, _whole = discretise(plant, model_dt)  # the ARX form has one step of delay
     kc, ki, kd = compute_pid_gmvc(num, den, model_dt, sigma, 0.0, 0.7)
     if -0.001 < kd < 0.0:
         kd = 0.0  # as the autotune: no D just below zero
     ff = plant.a / plant.b if feed_forward else 0.0  # the input that holds a rate against the damping
-    return _Pid(kc, kc * ki * i_scale, kc * kd, ff, d_on_error, d_cutoff, target_cutoff)
+    return Pid(kc, kc * ki * i_scale, kc * kd, ff, d_on_error, d_cutoff, target_cutoff)
 
 
 # The minimum-variance law is an I-PD law (P and D on the measurement); PX4's and ArduPilot's rate
@@ -597,3 +600,41 @@ def design_arc(axes, rise_time_s: float = PX4_RISE_TIME_S, loop_rate_hz: float =
 def _by_axis(axes) -> list[AxisModel]:
     models = list(axes.values()) if isinstance(axes, dict) else list(axes)
     return sorted(models, key=lambda m: AXES.index(m.axis))
+
+
+# ====================================================================== parameter files
+MAV_PARAM_TYPE = {"INT32": 6, "REAL32": 9}
+
+
+def format_param_file(params: dict, system_id: int = 1, component_id: int = 1, qgc: bool = True,
+                      header: str = "Rate-loop gains designed from an identified model") -> str:
+    """The text of a parameter file: QGroundControl's (one ``SYSID<TAB>COMPID<TAB>NAME<TAB>VALUE<TAB>TYPE``
+    line per parameter, TYPE the MAV_PARAM_TYPE: 9 REAL32, 6 INT32 for ARC's integer parameters)
+    or, with ``qgc`` False, MAVProxy's / ArduPilot's ``NAME VALUE``."""
+    from protocol.params import PARAMS
+
+    types = {p.name: p.type for p in PARAMS}
+    lines = [f"# {header}"]
+    for name, value in params.items():
+        if not isinstance(name, str) or not name or len(name) > 16 or any(c.isspace() for c in name):
+            raise ValueError(f"{name!r}: not a MAVLink parameter name (1..16 characters, no spaces)")
+        if not math.isfinite(float(value)):
+            raise ValueError(f"{name}: {value!r} is not a finite number")
+    if qgc:
+        lines += ["#", "# Vehicle-Id Component-Id Name Value Type"]
+        for name in sorted(params):
+            kind = types.get(name, "REAL32")
+            value = float(params[name])
+            text = str(int(round(value))) if kind == "INT32" else f"{value:.9g}"
+            lines.append(f"{system_id}\t{component_id}\t{name}\t{text}\t{MAV_PARAM_TYPE[kind]}")
+    else:
+        lines += [f"{name:<16} {float(params[name]):.9g}" for name in sorted(params)]
+    return "\n".join(lines) + "\n"
+
+
+def write_param_file(params: dict, path, system_id: int = 1, component_id: int = 1) -> None:
+    """Write ``params`` for QGroundControl (``.params``, the default) or MAVProxy (``.parm``/``.param``)."""
+    qgc = not str(path).lower().endswith((".parm", ".param"))
+    text = format_param_file(params, system_id, component_id, qgc=qgc)
+    with open(path, "w", encoding="ascii") as f:
+        f.write(text)

@@ -117,7 +117,10 @@ def test_param_save_and_load(vehicle, capsys, tmp_path):
     code, out, _ = gcs(vehicle, "param", "save", str(path), capsys=capsys)
     assert code == 0 and path.exists()
     path.write_text(path.read_text().replace("ARC_K            1", "ARC_K            2.5"))
-    code, out, _ = gcs(vehicle, "param", "load", str(path), capsys=capsys)
+    code, out, err = gcs(vehicle, "param", "load", str(path), capsys=capsys)  # asked, no terminal: not sent
+    assert code == 1 and "not confirmed" in err and "ARC_K" in out and "-> 2.5" in out
+    assert vehicle.fake.params.values["ARC_K"] == 1.0
+    code, out, _ = gcs(vehicle, "param", "load", str(path), "--yes", capsys=capsys)
     assert code == 0 and "ARC_K 2.5" in out and "1 changed" in out
     assert vehicle.fake.params.values["ARC_K"] == 2.5
     code, out, _ = gcs(vehicle, "param", "defaults", capsys=capsys)
