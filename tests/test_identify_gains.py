@@ -204,10 +204,10 @@ def test_gcs_param_load_yes_applies_an_arc_suggestion_to_a_running_onboard(tmp_p
         differ = [n for n, v in params.items() if float32(v) != float32(next(p.default for p in PARAMS if p.name == n))]
         assert "ARC_K" in out and f"{len(differ)} changed" in out and len(differ) >= 5
         # AND read back from the vehicle, every value is the suggestion's (float32)
+        assert cli.main(conn + ["param", "list", "--filter", "ARC_"]) == 0
+        listed = dict(line.split()[:2] for line in capsys.readouterr()[0].splitlines())
         for name, value in params.items():
-            assert cli.main(conn + ["param", "get", name]) == 0
-            got = float(capsys.readouterr()[0].split()[1])
-            assert got == pytest.approx(value, rel=1e-6), name
+            assert float(listed[name]) == pytest.approx(value, rel=1e-6), name
         # loading it again changes nothing and asks nothing
         assert cli.main(conn + ["param", "load", str(path)]) == 0
         assert "0 changed" in capsys.readouterr()[0]
