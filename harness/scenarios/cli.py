@@ -1,6 +1,7 @@
 """arc-scenario: run a named scenario (sim + onboard, two processes, lockstep) and print its figures.
 
     arc-scenario NAME [--vehicle FILE] [--param NAME=VALUE ...] [--seed N] [--duration S] [--json]
+                 [--record-log FILE.ulg|FILE.bin|FILE.tlog [--log-rate HZ]]
 """
 
 from __future__ import annotations
@@ -33,6 +34,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=float, default=None, help="override the scenario's simulated duration, s")
     ap.add_argument("--keep", default=None, metavar="DIR", help="keep logs and the truth log in DIR")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--record-log", default=None, metavar="FILE.ulg|FILE.bin|FILE.tlog",
+                    help="fly the scenario in this process and write the log an autopilot would (PX4 ULog, "
+                         "ArduPilot DataFlash or tlog, by extension) instead of the two-process run")
+    ap.add_argument("--log-rate", type=float, default=250.0, metavar="HZ",
+                    help="rate of the recorded log, dividing the sensor rate (default 250)")
     return ap
 
 
@@ -56,6 +62,17 @@ def main(argv=None) -> int:
     except VehicleFileError as exc:
         print(f"arc-scenario: {exc}", file=sys.stderr)
         return 2
+    if args.record_log:
+        from harness.logwrite import record_log
+        try:
+            summary = record_log(args.name, args.record_log, args.log_rate, vehicle=args.vehicle,
+                                 params=dict(args.param), seed=args.seed, duration=args.duration)
+        except (ValueError, OSError) as exc:
+            print(f"arc-scenario: {exc}", file=sys.stderr)
+            return 2
+        print(json.dumps(summary) if args.json else f"{summary['scenario']}: {summary['sim_time_s']:.1f} s of "
+              f"{summary['vehicle']} at {args.log_rate:g} Hz, {summary['messages']} messages in {args.record_log}")
+        return 0
     try:
         result = run_scenario(args.name, vehicle=args.vehicle, params=dict(args.param), seed=args.seed,
                               duration=args.duration, keep_dir=args.keep)
