@@ -158,6 +158,12 @@ def test_an_axis_whose_effectiveness_is_not_identified_gets_no_suggestion_but_a_
                            {**ALL_IDENTIFIED, "inertia": False}, {"inertia": "no airframe"}, 0.99)
     _params, checks = design_arc(models[:2] + [no_inertia])
     assert checks["yaw"]["suggestion"] is None and "inertia" in checks["yaw"]["reason"]
+    # a lag the log cannot tell (50 Hz): gains still, and the check says what it assumed
+    roll = models[0]
+    no_lag = AxisModel("roll", roll.effectiveness, None, None, None, None, roll.inertia_kg_m2,
+                       {**ALL_IDENTIFIED, "lag": False}, {"lag": "not identifiable at 50 Hz"}, 0.95)
+    _params, checks = design_px4([no_lag])
+    assert any("not identifiable at 50 Hz" in a for a in checks["roll"]["assumptions"])
 
 
 def test_param_files_round_trip_in_both_formats(tmp_path):
