@@ -525,7 +525,7 @@ def _simulate_arc(plant: Plant, p_gain: float, ref_tau: float, mot_tau: float, h
         dw_ref = (1.0 - w_ref) / ref_tau
         w_ref += k_ref * (1.0 - w_ref)
         w_m += k_mot * (w_ref - w_m)
-        u = p_gain * (w_m - yk) + dw_ref / plant.b + plant.a * w_ref / plant.b
+        u = p_gain * (w_m - yk) + dw_ref / plant.b  # the law has no damping term: K e holds it
         u_hist.insert(0, u)
         u_hist.pop()
     return y

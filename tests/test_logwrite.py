@@ -147,3 +147,22 @@ def test_arc_scenario_record_log_writes_the_file_and_refuses_bad_requests(tmp_pa
     assert ".ulg" in capsys.readouterr().err
     assert scenario_cli.main(["hover", "--record-log", str(tmp_path / "x.ulg"), "--log-rate", "300"]) == 2
     assert "divide" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_the_normalised_torque_command_gives_back_authority_over_inertia():
+    # GIVEN a 40 s hover with the calibration manoeuvre, recorded at 250 Hz
+    flight = record_flight("hover", duration=40.0, log_rate_hz=250.0)
+    h = 0.004
+    u, w = flight.torque_normalised, flight.data["gyro_true"]
+    air = ~flight.data["landed"]
+    # WHEN the angular acceleration is fitted to the command through the motors' lag (T = 0.05 s)
+    alpha = 1.0 - math.exp(-h / flight.truth["motor_time_constant"])
+    lagged = np.zeros_like(u)
+    for k in range(1, len(u)):
+        lagged[k] = lagged[k - 1] + alpha * (u[k - 1] - lagged[k - 1])
+    accel = np.gradient(w, h, axis=0)
+    for axis in range(3):
+        b = np.dot(lagged[air, axis], accel[air, axis]) / np.dot(lagged[air, axis], lagged[air, axis])
+        # THEN the effectiveness is the torque authority over the inertia (measured: within 2 %)
+        assert b == pytest.approx(flight.authority[axis] / flight.truth["inertia"][axis], rel=0.03)

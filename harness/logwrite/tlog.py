@@ -68,7 +68,7 @@ def write_tlog(flight: FlightLog, path) -> int:
             g, a = d["gyro"][k], d["accel"][k]
             send(mavlink.MAVLink_highres_imu_message(ts, a[0], a[1], a[2], g[0], g[1], g[2], 0.0, 0.0, 0.0,
                                                      0.0, 0.0, 0.0, 0.0, 0x3F, 0), ts)
-            q, w = d["q"][k], d["gyro_true"][k]
+            q = d["q"][k]
             send(mavlink.MAVLink_attitude_quaternion_message(boot_ms, q[0], q[1], q[2], q[3], g[0], g[1], g[2],
                                                              [0.0, 0.0, 0.0, 0.0]), ts)
             controls = [float(torque[k, 0]), float(torque[k, 1]), float(torque[k, 2]), float(thrust[k]),
