@@ -470,6 +470,22 @@ enums["ARC_MOTOR_TAU_SOURCE"][2] = EnumEntry("ARC_MOTOR_TAU_SOURCE_RATES", """Id
 ARC_MOTOR_TAU_SOURCE_ENUM_END = 3
 enums["ARC_MOTOR_TAU_SOURCE"][3] = EnumEntry("ARC_MOTOR_TAU_SOURCE_ENUM_END", """""")
 
+# ARC_AUTOPILOT_AXIS_FLAG
+enums["ARC_AUTOPILOT_AXIS_FLAG"] = Enum()
+enums["ARC_AUTOPILOT_AXIS_FLAG"].bitmask = True
+ARC_AUTOPILOT_AXIS_FLAG_EFFECTIVENESS = 1
+enums["ARC_AUTOPILOT_AXIS_FLAG"][1] = EnumEntry("ARC_AUTOPILOT_AXIS_FLAG_EFFECTIVENESS", """The control effectiveness is identified.""")
+ARC_AUTOPILOT_AXIS_FLAG_LAG = 2
+enums["ARC_AUTOPILOT_AXIS_FLAG"][2] = EnumEntry("ARC_AUTOPILOT_AXIS_FLAG_LAG", """The lag (time constant and/or delay) is identified.""")
+ARC_AUTOPILOT_AXIS_FLAG_DAMPING = 4
+enums["ARC_AUTOPILOT_AXIS_FLAG"][4] = EnumEntry("ARC_AUTOPILOT_AXIS_FLAG_DAMPING", """The damping is identified.""")
+ARC_AUTOPILOT_AXIS_FLAG_SUGGESTION = 8
+enums["ARC_AUTOPILOT_AXIS_FLAG"][8] = EnumEntry("ARC_AUTOPILOT_AXIS_FLAG_SUGGESTION", """A gain suggestion is offered for this axis (its ARC_AUTOPILOT_GAIN rows carry it).""")
+ARC_AUTOPILOT_AXIS_FLAG_CURRENT_CHECKED = 16
+enums["ARC_AUTOPILOT_AXIS_FLAG"][16] = EnumEntry("ARC_AUTOPILOT_AXIS_FLAG_CURRENT_CHECKED", """The closed-loop figures of the autopilot's current gains are computed (the current_* fields).""")
+ARC_AUTOPILOT_AXIS_FLAG_ENUM_END = 17
+enums["ARC_AUTOPILOT_AXIS_FLAG"][17] = EnumEntry("ARC_AUTOPILOT_AXIS_FLAG_ENUM_END", """""")
+
 # MAV_CMD
 enums["MAV_CMD"] = Enum()
 enums["MAV_CMD"].bitmask = False
@@ -6466,6 +6482,8 @@ MAVLINK_MSG_ID_ARC_MASS = 46001
 MAVLINK_MSG_ID_ARC_RATE_LOOP = 46002
 MAVLINK_MSG_ID_ARC_MONITOR = 46003
 MAVLINK_MSG_ID_ARC_ACTUATOR = 46004
+MAVLINK_MSG_ID_ARC_AUTOPILOT_GAIN = 46005
+MAVLINK_MSG_ID_ARC_AUTOPILOT_AXIS = 46006
 MAVLINK_MSG_ID_SYS_STATUS = 1
 MAVLINK_MSG_ID_SYSTEM_TIME = 2
 MAVLINK_MSG_ID_PING = 4
@@ -6951,6 +6969,111 @@ class MAVLink_arc_actuator_message(MAVLink_message):
 # Define name on the class for backwards compatibility (it is now msgname).
 # Done with setattr to hide the class variable from mypy.
 setattr(MAVLink_arc_actuator_message, "name", mavlink_msg_deprecated_name_property())
+
+
+class MAVLink_arc_autopilot_gain_message(MAVLink_message):
+    """
+    One rate-controller parameter of the stock autopilot ARC observes:
+    the autopilot's current value and ARC's suggestion. Sent for every
+    parameter of the set in turn (index of count).
+    """
+
+    id = MAVLINK_MSG_ID_ARC_AUTOPILOT_GAIN
+    msgname = "ARC_AUTOPILOT_GAIN"
+    fieldnames = ["time_boot_ms", "target_system", "target_component", "param_id", "current", "suggested", "axis", "index", "count", "autopilot"]
+    ordered_fieldnames = ["time_boot_ms", "current", "suggested", "target_system", "target_component", "param_id", "axis", "index", "count", "autopilot"]
+    fieldtypes = ["uint32_t", "uint8_t", "uint8_t", "char", "float", "float", "uint8_t", "uint8_t", "uint8_t", "uint8_t"]
+    fielddisplays_by_name: Dict[str, str] = {}
+    fieldenums_by_name: Dict[str, str] = {"autopilot": "MAV_AUTOPILOT"}
+    fieldunits_by_name: Dict[str, str] = {"time_boot_ms": "ms"}
+    native_format = bytearray(b"<IffBBcBBBB")
+    orders = [0, 3, 4, 5, 1, 2, 6, 7, 8, 9]
+    lengths = [1, 1, 1, 1, 1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0, 16, 0, 0, 0, 0]
+    crc_extra = 17
+    unpacker = struct.Struct("<IffBB16sBBBB")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, time_boot_ms: int, target_system: int, target_component: int, param_id: bytes, current: float, suggested: float, axis: int, index: int, count: int, autopilot: int):
+        MAVLink_message.__init__(self, MAVLink_arc_autopilot_gain_message.id, MAVLink_arc_autopilot_gain_message.msgname)
+        self._fieldnames = MAVLink_arc_autopilot_gain_message.fieldnames
+        self._instance_field = MAVLink_arc_autopilot_gain_message.instance_field
+        self._instance_offset = MAVLink_arc_autopilot_gain_message.instance_offset
+        self.time_boot_ms = time_boot_ms
+        self.target_system = target_system
+        self.target_component = target_component
+        self._param_id_raw = param_id
+        self.param_id = param_id.split(b"\x00", 1)[0].decode("ascii", errors="replace")
+        self.current = current
+        self.suggested = suggested
+        self.axis = axis
+        self.index = index
+        self.count = count
+        self.autopilot = autopilot
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_boot_ms, self.current, self.suggested, self.target_system, self.target_component, self._param_id_raw, self.axis, self.index, self.count, self.autopilot), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_arc_autopilot_gain_message, "name", mavlink_msg_deprecated_name_property())
+
+
+class MAVLink_arc_autopilot_axis_message(MAVLink_message):
+    """
+    What the observer identified on one body axis of a stock
+    autopilot's vehicle, and the predicted closed-loop figures of the
+    autopilot's current rate gains and of ARC's suggestion on that
+    model.
+    """
+
+    id = MAVLINK_MSG_ID_ARC_AUTOPILOT_AXIS
+    msgname = "ARC_AUTOPILOT_AXIS"
+    fieldnames = ["time_boot_ms", "axis", "flags", "effectiveness", "time_constant", "damping", "r2_holdout", "current_rise_time", "current_overshoot", "current_phase_margin", "suggested_rise_time", "suggested_overshoot", "suggested_phase_margin", "reason"]
+    ordered_fieldnames = ["time_boot_ms", "effectiveness", "time_constant", "damping", "r2_holdout", "current_rise_time", "current_overshoot", "current_phase_margin", "suggested_rise_time", "suggested_overshoot", "suggested_phase_margin", "axis", "flags", "reason"]
+    fieldtypes = ["uint32_t", "uint8_t", "uint8_t", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "char"]
+    fielddisplays_by_name: Dict[str, str] = {"flags": "bitmask"}
+    fieldenums_by_name: Dict[str, str] = {"flags": "ARC_AUTOPILOT_AXIS_FLAG"}
+    fieldunits_by_name: Dict[str, str] = {"time_boot_ms": "ms", "effectiveness": "rad/s/s", "time_constant": "s", "damping": "1/s", "current_rise_time": "s", "current_overshoot": "%", "current_phase_margin": "deg", "suggested_rise_time": "s", "suggested_overshoot": "%", "suggested_phase_margin": "deg"}
+    native_format = bytearray(b"<IffffffffffBBc")
+    orders = [0, 11, 12, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 13]
+    lengths = [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 50]
+    crc_extra = 149
+    unpacker = struct.Struct("<IffffffffffBB50s")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, time_boot_ms: int, axis: int, flags: int, effectiveness: float, time_constant: float, damping: float, r2_holdout: float, current_rise_time: float, current_overshoot: float, current_phase_margin: float, suggested_rise_time: float, suggested_overshoot: float, suggested_phase_margin: float, reason: bytes):
+        MAVLink_message.__init__(self, MAVLink_arc_autopilot_axis_message.id, MAVLink_arc_autopilot_axis_message.msgname)
+        self._fieldnames = MAVLink_arc_autopilot_axis_message.fieldnames
+        self._instance_field = MAVLink_arc_autopilot_axis_message.instance_field
+        self._instance_offset = MAVLink_arc_autopilot_axis_message.instance_offset
+        self.time_boot_ms = time_boot_ms
+        self.axis = axis
+        self.flags = flags
+        self.effectiveness = effectiveness
+        self.time_constant = time_constant
+        self.damping = damping
+        self.r2_holdout = r2_holdout
+        self.current_rise_time = current_rise_time
+        self.current_overshoot = current_overshoot
+        self.current_phase_margin = current_phase_margin
+        self.suggested_rise_time = suggested_rise_time
+        self.suggested_overshoot = suggested_overshoot
+        self.suggested_phase_margin = suggested_phase_margin
+        self._reason_raw = reason
+        self.reason = reason.split(b"\x00", 1)[0].decode("ascii", errors="replace")
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_boot_ms, self.effectiveness, self.time_constant, self.damping, self.r2_holdout, self.current_rise_time, self.current_overshoot, self.current_phase_margin, self.suggested_rise_time, self.suggested_overshoot, self.suggested_phase_margin, self.axis, self.flags, self._reason_raw), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_arc_autopilot_axis_message, "name", mavlink_msg_deprecated_name_property())
 
 
 class MAVLink_sys_status_message(MAVLink_message):
@@ -17032,6 +17155,8 @@ mavlink_map: Dict[int, Type[MAVLink_message]] = {
     MAVLINK_MSG_ID_ARC_RATE_LOOP: MAVLink_arc_rate_loop_message,
     MAVLINK_MSG_ID_ARC_MONITOR: MAVLink_arc_monitor_message,
     MAVLINK_MSG_ID_ARC_ACTUATOR: MAVLink_arc_actuator_message,
+    MAVLINK_MSG_ID_ARC_AUTOPILOT_GAIN: MAVLink_arc_autopilot_gain_message,
+    MAVLINK_MSG_ID_ARC_AUTOPILOT_AXIS: MAVLink_arc_autopilot_axis_message,
     MAVLINK_MSG_ID_SYS_STATUS: MAVLink_sys_status_message,
     MAVLINK_MSG_ID_SYSTEM_TIME: MAVLink_system_time_message,
     MAVLINK_MSG_ID_PING: MAVLink_ping_message,
@@ -17837,6 +17962,96 @@ class MAVLink(object):
 
         """
         self.send(self.arc_actuator_encode(time_boot_ms, damping, bias, motor_tau, motor_tau_estimate, motor_tau_rel_std, motor_tau_source, motor_tau_identified), force_mavlink1=force_mavlink1)
+
+    def arc_autopilot_gain_encode(self, time_boot_ms: int, target_system: int, target_component: int, param_id: bytes, current: float, suggested: float, axis: int, index: int, count: int, autopilot: int) -> MAVLink_arc_autopilot_gain_message:
+        """
+        One rate-controller parameter of the stock autopilot ARC observes: the
+        autopilot's current value and ARC's suggestion. Sent for every
+        parameter of the set in turn (index of count).
+
+        time_boot_ms              : Timestamp (time since system boot). [ms] (type:uint32_t)
+        target_system             : System id of the autopilot the parameter belongs to. (type:uint8_t)
+        target_component          : Component id of the autopilot the parameter belongs to. (type:uint8_t)
+        param_id                  : Parameter name as the autopilot spells it (e.g. MC_ROLLRATE_P, ATC_RAT_RLL_P). (type:char)
+        current                   : The autopilot's current value, as read through the parameter protocol; NaN while not read. (type:float)
+        suggested                 : ARC's suggestion; NaN when none is offered (the axis is not identified). (type:float)
+        axis                      : Body axis: 0 roll, 1 pitch, 2 yaw; 255 for none. (type:uint8_t)
+        index                     : Index of this parameter in the set, 0-based. (type:uint8_t)
+        count                     : Number of parameters in the set. (type:uint8_t)
+        autopilot                 : The autopilot's firmware (MAV_AUTOPILOT_PX4 or MAV_AUTOPILOT_ARDUPILOTMEGA). (type:uint8_t, values:MAV_AUTOPILOT)
+
+        """
+        return MAVLink_arc_autopilot_gain_message(time_boot_ms, target_system, target_component, param_id, current, suggested, axis, index, count, autopilot)
+
+    def arc_autopilot_gain_send(self, time_boot_ms: int, target_system: int, target_component: int, param_id: bytes, current: float, suggested: float, axis: int, index: int, count: int, autopilot: int, force_mavlink1: bool = False) -> None:
+        """
+        One rate-controller parameter of the stock autopilot ARC observes: the
+        autopilot's current value and ARC's suggestion. Sent for every
+        parameter of the set in turn (index of count).
+
+        time_boot_ms              : Timestamp (time since system boot). [ms] (type:uint32_t)
+        target_system             : System id of the autopilot the parameter belongs to. (type:uint8_t)
+        target_component          : Component id of the autopilot the parameter belongs to. (type:uint8_t)
+        param_id                  : Parameter name as the autopilot spells it (e.g. MC_ROLLRATE_P, ATC_RAT_RLL_P). (type:char)
+        current                   : The autopilot's current value, as read through the parameter protocol; NaN while not read. (type:float)
+        suggested                 : ARC's suggestion; NaN when none is offered (the axis is not identified). (type:float)
+        axis                      : Body axis: 0 roll, 1 pitch, 2 yaw; 255 for none. (type:uint8_t)
+        index                     : Index of this parameter in the set, 0-based. (type:uint8_t)
+        count                     : Number of parameters in the set. (type:uint8_t)
+        autopilot                 : The autopilot's firmware (MAV_AUTOPILOT_PX4 or MAV_AUTOPILOT_ARDUPILOTMEGA). (type:uint8_t, values:MAV_AUTOPILOT)
+
+        """
+        self.send(self.arc_autopilot_gain_encode(time_boot_ms, target_system, target_component, param_id, current, suggested, axis, index, count, autopilot), force_mavlink1=force_mavlink1)
+
+    def arc_autopilot_axis_encode(self, time_boot_ms: int, axis: int, flags: int, effectiveness: float, time_constant: float, damping: float, r2_holdout: float, current_rise_time: float, current_overshoot: float, current_phase_margin: float, suggested_rise_time: float, suggested_overshoot: float, suggested_phase_margin: float, reason: bytes) -> MAVLink_arc_autopilot_axis_message:
+        """
+        What the observer identified on one body axis of a stock autopilot's
+        vehicle, and the predicted closed-loop figures of the
+        autopilot's current rate gains and of ARC's suggestion on that
+        model.
+
+        time_boot_ms              : Timestamp (time since system boot). [ms] (type:uint32_t)
+        axis                      : Body axis: 0 roll, 1 pitch, 2 yaw. (type:uint8_t)
+        flags                     : What is identified and offered. (type:uint8_t, values:ARC_AUTOPILOT_AXIS_FLAG)
+        effectiveness             : Control effectiveness per unit normalised command; NaN while not identified. [rad/s/s] (type:float)
+        time_constant             : Lag from command to angular acceleration; NaN while not identified. [s] (type:float)
+        damping                   : Rate damping D/J; NaN while not identified. [1/s] (type:float)
+        r2_holdout                : Held-out R^2 of the identified model (the worse half); NaN while not computed. (type:float)
+        current_rise_time         : 10-90 % rise time of the rate loop with the autopilot's current gains; NaN while not computed. [s] (type:float)
+        current_overshoot         : Overshoot with the current gains; NaN while not computed. [%] (type:float)
+        current_phase_margin        : Phase margin with the current gains; NaN while not computed. [deg] (type:float)
+        suggested_rise_time        : Rise time with ARC's suggestion; NaN when none is offered. [s] (type:float)
+        suggested_overshoot        : Overshoot with ARC's suggestion; NaN when none is offered. [%] (type:float)
+        suggested_phase_margin        : Phase margin with ARC's suggestion; NaN when none is offered. [deg] (type:float)
+        reason                    : Why something is not identified or no suggestion is offered; empty when all is. (type:char)
+
+        """
+        return MAVLink_arc_autopilot_axis_message(time_boot_ms, axis, flags, effectiveness, time_constant, damping, r2_holdout, current_rise_time, current_overshoot, current_phase_margin, suggested_rise_time, suggested_overshoot, suggested_phase_margin, reason)
+
+    def arc_autopilot_axis_send(self, time_boot_ms: int, axis: int, flags: int, effectiveness: float, time_constant: float, damping: float, r2_holdout: float, current_rise_time: float, current_overshoot: float, current_phase_margin: float, suggested_rise_time: float, suggested_overshoot: float, suggested_phase_margin: float, reason: bytes, force_mavlink1: bool = False) -> None:
+        """
+        What the observer identified on one body axis of a stock autopilot's
+        vehicle, and the predicted closed-loop figures of the
+        autopilot's current rate gains and of ARC's suggestion on that
+        model.
+
+        time_boot_ms              : Timestamp (time since system boot). [ms] (type:uint32_t)
+        axis                      : Body axis: 0 roll, 1 pitch, 2 yaw. (type:uint8_t)
+        flags                     : What is identified and offered. (type:uint8_t, values:ARC_AUTOPILOT_AXIS_FLAG)
+        effectiveness             : Control effectiveness per unit normalised command; NaN while not identified. [rad/s/s] (type:float)
+        time_constant             : Lag from command to angular acceleration; NaN while not identified. [s] (type:float)
+        damping                   : Rate damping D/J; NaN while not identified. [1/s] (type:float)
+        r2_holdout                : Held-out R^2 of the identified model (the worse half); NaN while not computed. (type:float)
+        current_rise_time         : 10-90 % rise time of the rate loop with the autopilot's current gains; NaN while not computed. [s] (type:float)
+        current_overshoot         : Overshoot with the current gains; NaN while not computed. [%] (type:float)
+        current_phase_margin        : Phase margin with the current gains; NaN while not computed. [deg] (type:float)
+        suggested_rise_time        : Rise time with ARC's suggestion; NaN when none is offered. [s] (type:float)
+        suggested_overshoot        : Overshoot with ARC's suggestion; NaN when none is offered. [%] (type:float)
+        suggested_phase_margin        : Phase margin with ARC's suggestion; NaN when none is offered. [deg] (type:float)
+        reason                    : Why something is not identified or no suggestion is offered; empty when all is. (type:char)
+
+        """
+        self.send(self.arc_autopilot_axis_encode(time_boot_ms, axis, flags, effectiveness, time_constant, damping, r2_holdout, current_rise_time, current_overshoot, current_phase_margin, suggested_rise_time, suggested_overshoot, suggested_phase_margin, reason), force_mavlink1=force_mavlink1)
 
     def sys_status_encode(self, onboard_control_sensors_present: int, onboard_control_sensors_enabled: int, onboard_control_sensors_health: int, load: int, voltage_battery: int, current_battery: int, battery_remaining: int, drop_rate_comm: int, errors_comm: int, errors_count1: int, errors_count2: int, errors_count3: int, errors_count4: int, onboard_control_sensors_present_extended: int = 0, onboard_control_sensors_enabled_extended: int = 0, onboard_control_sensors_health_extended: int = 0) -> MAVLink_sys_status_message:
         """

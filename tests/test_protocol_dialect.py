@@ -10,7 +10,8 @@ from protocol.dialect import mavlink, new_mav, regenerate, use_in_mavutil
 
 ARC_IDS = range(46000, 46010)
 ARC_MESSAGES = {"ARC_INERTIA": 46000, "ARC_MASS": 46001, "ARC_RATE_LOOP": 46002, "ARC_MONITOR": 46003,
-                "ARC_ACTUATOR": 46004}
+                "ARC_ACTUATOR": 46004,
+                "ARC_AUTOPILOT_GAIN": 46005, "ARC_AUTOPILOT_AXIS": 46006}
 # Upstream common.xml messages our pymavlink release lacks, copied into arc.xml:
 # name -> (id, CRC_EXTRA and payload length of upstream's generated C headers).
 BACKPORTS = {"ESC_STATUS": (291, 10, 57)}
@@ -57,8 +58,8 @@ def test_every_arc_field_is_described():
         assert message.findtext("description").strip()
         for field in message.iter("field"):
             assert (field.text or "").strip(), f"{message.get('name')}.{field.get('name')} has no description"
-            unitless = field.get("type").startswith("uint") and field.get("name") != "time_boot_ms"
-            dimensionless = field.get("name") in {"excitation", "motor_tau_rel_std"}
+            unitless = field.get("type").startswith(("uint", "char")) and field.get("name") != "time_boot_ms"
+            dimensionless = field.get("name") in {"excitation", "motor_tau_rel_std", "r2_holdout"}
             assert unitless or field.get("units") or dimensionless, field.get("name")
 
 

@@ -127,6 +127,24 @@
         <description>Identified from the commanded torque and the body-rate response (no ESC telemetry).</description>
       </entry>
     </enum>
+    <enum name="ARC_AUTOPILOT_AXIS_FLAG" bitmask="true">
+      <description>What the observer identified on one axis of a stock autopilot's vehicle (ARC_AUTOPILOT_AXIS.flags).</description>
+      <entry value="1" name="ARC_AUTOPILOT_AXIS_FLAG_EFFECTIVENESS">
+        <description>The control effectiveness is identified.</description>
+      </entry>
+      <entry value="2" name="ARC_AUTOPILOT_AXIS_FLAG_LAG">
+        <description>The lag (time constant and/or delay) is identified.</description>
+      </entry>
+      <entry value="4" name="ARC_AUTOPILOT_AXIS_FLAG_DAMPING">
+        <description>The damping is identified.</description>
+      </entry>
+      <entry value="8" name="ARC_AUTOPILOT_AXIS_FLAG_SUGGESTION">
+        <description>A gain suggestion is offered for this axis (its ARC_AUTOPILOT_GAIN rows carry it).</description>
+      </entry>
+      <entry value="16" name="ARC_AUTOPILOT_AXIS_FLAG_CURRENT_CHECKED">
+        <description>The closed-loop figures of the autopilot's current gains are computed (the current_* fields).</description>
+      </entry>
+    </enum>
     <enum name="MAV_CMD">
       <description>ARC's own commands (COMMAND_LONG), ids 46100-46109.</description>
       <entry value="46100" name="MAV_CMD_ARC_KN_CALIBRATE" hasLocation="false" isDestination="false">
@@ -223,6 +241,36 @@
       <field type="float" name="motor_tau_rel_std">Relative standard deviation of motor_tau_estimate; NaN while none has been identified.</field>
       <field type="uint8_t" name="motor_tau_source" enum="ARC_MOTOR_TAU_SOURCE">Where motor_tau comes from.</field>
       <field type="uint8_t" name="motor_tau_identified">1 while the time-constant estimator's latest fit is identified, else 0.</field>
+    </message>
+    <message id="46005" name="ARC_AUTOPILOT_GAIN">
+      <description>One rate-controller parameter of the stock autopilot ARC observes: the autopilot's current value and ARC's suggestion. Sent for every parameter of the set in turn (index of count).</description>
+      <field type="uint32_t" name="time_boot_ms" units="ms">Timestamp (time since system boot).</field>
+      <field type="uint8_t" name="target_system">System id of the autopilot the parameter belongs to.</field>
+      <field type="uint8_t" name="target_component">Component id of the autopilot the parameter belongs to.</field>
+      <field type="char[16]" name="param_id">Parameter name as the autopilot spells it (e.g. MC_ROLLRATE_P, ATC_RAT_RLL_P).</field>
+      <field type="float" name="current">The autopilot's current value, as read through the parameter protocol; NaN while not read.</field>
+      <field type="float" name="suggested">ARC's suggestion; NaN when none is offered (the axis is not identified).</field>
+      <field type="uint8_t" name="axis">Body axis: 0 roll, 1 pitch, 2 yaw; 255 for none.</field>
+      <field type="uint8_t" name="index">Index of this parameter in the set, 0-based.</field>
+      <field type="uint8_t" name="count">Number of parameters in the set.</field>
+      <field type="uint8_t" name="autopilot" enum="MAV_AUTOPILOT">The autopilot's firmware (MAV_AUTOPILOT_PX4 or MAV_AUTOPILOT_ARDUPILOTMEGA).</field>
+    </message>
+    <message id="46006" name="ARC_AUTOPILOT_AXIS">
+      <description>What the observer identified on one body axis of a stock autopilot's vehicle, and the predicted closed-loop figures of the autopilot's current rate gains and of ARC's suggestion on that model.</description>
+      <field type="uint32_t" name="time_boot_ms" units="ms">Timestamp (time since system boot).</field>
+      <field type="uint8_t" name="axis">Body axis: 0 roll, 1 pitch, 2 yaw.</field>
+      <field type="uint8_t" name="flags" enum="ARC_AUTOPILOT_AXIS_FLAG" display="bitmask">What is identified and offered.</field>
+      <field type="float" name="effectiveness" units="rad/s/s">Control effectiveness per unit normalised command; NaN while not identified.</field>
+      <field type="float" name="time_constant" units="s">Lag from command to angular acceleration; NaN while not identified.</field>
+      <field type="float" name="damping" units="1/s">Rate damping D/J; NaN while not identified.</field>
+      <field type="float" name="r2_holdout">Held-out R^2 of the identified model (the worse half); NaN while not computed.</field>
+      <field type="float" name="current_rise_time" units="s">10-90 % rise time of the rate loop with the autopilot's current gains; NaN while not computed.</field>
+      <field type="float" name="current_overshoot" units="%">Overshoot with the current gains; NaN while not computed.</field>
+      <field type="float" name="current_phase_margin" units="deg">Phase margin with the current gains; NaN while not computed.</field>
+      <field type="float" name="suggested_rise_time" units="s">Rise time with ARC's suggestion; NaN when none is offered.</field>
+      <field type="float" name="suggested_overshoot" units="%">Overshoot with ARC's suggestion; NaN when none is offered.</field>
+      <field type="float" name="suggested_phase_margin" units="deg">Phase margin with ARC's suggestion; NaN when none is offered.</field>
+      <field type="char[50]" name="reason">Why something is not identified or no suggestion is offered; empty when all is.</field>
     </message>
   </messages>
 </mavlink>
