@@ -59,7 +59,8 @@ def test_every_arc_field_is_described():
         for field in message.iter("field"):
             assert (field.text or "").strip(), f"{message.get('name')}.{field.get('name')} has no description"
             unitless = field.get("type").startswith(("uint", "char")) and field.get("name") != "time_boot_ms"
-            dimensionless = field.get("name") in {"excitation", "motor_tau_rel_std", "r2_holdout"}
+            dimensionless = field.get("name") in {"excitation", "motor_tau_rel_std", "r2_holdout",
+                                                 "current", "suggested"}  # parameter values: their own units
             assert unitless or field.get("units") or dimensionless, field.get("name")
 
 
