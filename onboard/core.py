@@ -16,7 +16,8 @@ One cycle per HIL_SENSOR, in phases (``on_sensor``):
                       (_attitude_setpoint) and altitude hold (take-off spool-up, lift-off mass, landing)
     _rate_control     adaptation gate, rate controller (MRAC | composite | P), monitors
     _actuate          allocation, motor-gain compensation -> controls[i] = n_cmd,i / n_max
-    _feed_estimators  thrust applied, mass estimate (gated), kn calibration
+    _feed_estimators  thrust applied, mass estimate (gated), kn calibration, the motor time
+                      constant (_learn_motor_tau: ESC or rates, the law's T when ARC_MOT_TAU < 0)
 
 The phases keep the cycle lean: what a phase needs comes as arguments or is read once into
 locals, per-sample parameters are fields (set in ``apply_param``), and no containers are made per
@@ -39,6 +40,7 @@ from onboard.estimation.drift_monitor import DriftMonitor
 from onboard.estimation.excitation_monitor import ExcitationHold, ExcitationMonitor
 from onboard.estimation.mass_estimator import MassEstimator, MassMode
 from onboard.estimation.mass_plausibility import CHECK_EVERY, MassPlausibility
+from onboard.estimation.motor_tau import SOURCE_NAMES, MotorTauLearner
 from onboard.events import Severity
 from onboard.vehicle_state import VehicleState
 from onboard.modes import flight_modes as flight
@@ -83,9 +85,17 @@ class OnboardCore(VehicleState, Commanding):
         self.load_permille = 0       # set by the node (it measures the loop)
         self._set_kn(p["ARC_KN"])
 
+        # The motor time constant: learnt (ARC_MOT_TAU < 0: the prior or the saved T until
+        # identified), else the parameter's.
+        self.motor_tau_learner = MotorTauLearner(self.n_rotors, airframe.max_speed)
+        if saved and saved.get("motor_tau") and self.motor_tau_learner.restore(saved["motor_tau"]):
+            self.statustext(_INFO, f"ARC: resumed motor T {1000.0 * saved['motor_tau']:.0f} ms")
+        self.motor_tau_auto = p["ARC_MOT_TAU"] < 0.0
+        self.motor_tau = self.motor_tau_learner.best if self.motor_tau_auto else p["ARC_MOT_TAU"]
+
         # Algorithms.
         self.mrac = RateMRAC(k_gain=p["ARC_K"], gamma=p["ARC_GAMMA"], ref_tau=p["ARC_REF_TAU"],
-                             actuator_tau=p["ARC_MOT_TAU"], n_params=int(p["ARC_PARAMS"]),
+                             actuator_tau=self.motor_tau, n_params=int(p["ARC_PARAMS"]),
                              norm_margin=p["ARC_NORM"])
         init = [p["ARC_JXX_INIT"], p["ARC_JYY_INIT"], p["ARC_JZZ_INIT"]]
         if saved and saved.get("inertia") and not any(init):
@@ -123,7 +133,6 @@ class OnboardCore(VehicleState, Commanding):
         self.ctrl_kind = int(p["ARC_CTRL"])
         self.monitor_mode = int(p["ARC_MON"])
         self.thrust_min_adapt = p["ARC_THR_MIN"]
-        self.motor_tau = p["ARC_MOT_TAU"]
 
         self._init_vehicle_state(self.n_rotors)
         self.rotor_cmd = [0.0] * self.n_rotors
@@ -179,8 +188,9 @@ class OnboardCore(VehicleState, Commanding):
         elif name == "ARC_REF_TAU":
             self.mrac.reference.set_tau(value)
         elif name == "ARC_MOT_TAU":
-            self.motor_tau = value
-            self.mrac.set_actuator_tau(value)
+            self.motor_tau_auto = value < 0.0
+            self.motor_tau = self.motor_tau_learner.best if self.motor_tau_auto else value
+            self.mrac.set_actuator_tau(self.motor_tau)
         elif name == "ARC_NORM":
             self.mrac.set_norm_margin(value)
         elif name == "ARC_P_RATE":
@@ -397,8 +407,9 @@ class OnboardCore(VehicleState, Commanding):
 
     def _feed_estimators(self, speeds_meas, armed: bool, airborne: bool) -> None:
         """What the rotors really deliver (ESC speeds, else the motor model's, sec. 7.2.1) into the
-        applied thrust, the mass estimator (airborne; in hover form only while not accelerating)
-        and a running kn calibration."""
+        applied thrust, the mass estimator (airborne; in hover form only while not accelerating),
+        a running kn calibration and the motor time constant."""
+        self._learn_motor_tau(speeds_meas, armed)
         if speeds_meas is None:
             speeds_meas = self._model_speeds()
             sum_sq = 0.0
@@ -428,6 +439,37 @@ class OnboardCore(VehicleState, Commanding):
             self._kn_calibration_step(speeds_meas)
 
     # ================================================================= parts of the cycle
+    def _learn_motor_tau(self, speeds_meas, armed: bool) -> None:
+        """The motor time constant (docs/motor_lag.md): from each new ESC sample when the ESC
+        speeds are current, else from the rates while excited (adapting, and calibrating or the
+        excitation monitor's verdict); its fit every ESTIMATE_PERIOD_S, and with ARC_MOT_TAU < 0
+        the law takes an identified T that differs by more than 5 %, never while calibrating."""
+        learner = self.motor_tau_learner
+        if speeds_meas is not None:
+            fresh = self.esc_fresh
+            self.esc_fresh = False
+            learner.esc_step(self.t, self.rotor_cmd, speeds_meas if fresh else None)
+        else:
+            learn = armed and self.adapting and (self.supervisor.calibrating or self.excitation.excited_mask != 0)
+            learner.rates_step(self.gyro, self.torque, learn)
+        if self.t < learner.next_evaluation:
+            return
+        learner.evaluate(self.t, speeds_meas is not None)
+        if self.motor_tau_auto and not self.supervisor.calibrating:
+            tau = learner.proposal(self.motor_tau)
+            if tau is not None:
+                self.motor_tau = tau
+                self.mrac.set_actuator_tau(tau)
+                self.statustext(_INFO, f"ARC: motor T {1000.0 * tau:.0f} ms ({SOURCE_NAMES[learner.source]})")
+
+    @property
+    def motor_tau_source(self) -> int:
+        """ARC_MOTOR_TAU_SOURCE of the T the law uses: 0 the parameter (or the prior), 1 ESC, 2 rates."""
+        learner = self.motor_tau_learner
+        if self.motor_tau_auto and learner.estimate == self.motor_tau and learner.source:
+            return learner.source
+        return 0
+
     def _model_speeds(self):
         """Rotor speeds the motor model predicts for the commands (gain x unit-gain PT1)."""
         return [m * k for m, k in zip(self.motor_gain.model, self.motor_gain.gains)]

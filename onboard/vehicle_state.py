@@ -33,6 +33,7 @@ class VehicleState:
         self.alt_origin = None
         self.rotor_meas = None       # rad/s from ESC_STATUS
         self.rotor_meas_t = -1.0
+        self.esc_fresh = False       # a complete ESC sample arrived since the last control cycle
         self._meas_sum_sq = None     # sum of n^2 and the wrench of rotor_meas (None: not computed since it changed)
         self._meas_wrench = None
         self.battery_voltage = 0.0
@@ -65,6 +66,7 @@ class VehicleState:
             i += 1
         if first + 4 >= n_rotors:
             self.rotor_meas_t = msg.time_usec * 1e-6
+            self.esc_fresh = True
             self.motor_gain.update(self.rotor_meas)
 
     def on_battery(self, msg) -> None:

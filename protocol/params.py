@@ -109,7 +109,7 @@ PARAMS: tuple[ParamDef, ...] = (
     _int("ARC_CTRL", 1, 0, 2, "Rate controller", choices=((0, "P baseline"), (1, "MRAC"), (2, "composite"))),
     _real("ARC_THR_MIN", 0.5, 0.0, 1000.0, "N", "Adaptation thrust gate: no adaptation below this total thrust (sec. 5.4)"),
     _real("ARC_REF_TAU", 0.1, 0.005, 5.0, "s", "Time constant of the first-order rate reference model"),
-    _real("ARC_MOT_TAU", 0.05, 0.0, 1.0, "s", "Motor time constant the law's actuator model assumes (sec. 5.3.2)"),
+    _real("ARC_MOT_TAU", -1.0, -1.0, 1.0, "s", "Motor time constant the law's actuator model assumes (sec. 5.3.2); < 0 (default -1): learnt in flight (ESC speeds, else the rate response), 0.05 s until identified; 0: no actuator model"),
     _int("ARC_PARAMS", 3, 3, 6, "Adapted inertia parameters", choices=((3, "diagonal"), (6, "full tensor"))),
     _int("ARC_MOD", 0, 0, 4, "Adaptation law modification",
          choices=((0, "none"), (1, "dead-zone"), (2, "sigma"), (3, "e-modification"), (4, "projection"))),

@@ -35,6 +35,7 @@ import math
 
 import numpy as np
 
+from onboard.estimation.motor_tau import MOTOR_TAU_PRIOR
 from onboard.modes import flight_modes as flight
 from onboard.control.allocation import Allocator
 from onboard.modes.calibration_manoeuvre import TEST_STAND
@@ -98,7 +99,9 @@ class BatchTestStandController:
         self.k_gain = _vec(p["ARC_K"], n, "ARC_K")
         self.gamma = _vec(p["ARC_GAMMA"], n, "ARC_GAMMA")
         self.ref_tau = _vec(p["ARC_REF_TAU"], n, "ARC_REF_TAU")
-        self.act_tau = _vec(p["ARC_MOT_TAU"], n, "ARC_MOT_TAU")
+        # ARC_MOT_TAU < 0 (learn it): the batch does not learn T, it keeps the prior the core starts from
+        act_tau = _vec(p["ARC_MOT_TAU"], n, "ARC_MOT_TAU")
+        self.act_tau = np.where(act_tau < 0.0, MOTOR_TAU_PRIOR, act_tau)
         self.thr_min = _vec(p["ARC_THR_MIN"], n, "ARC_THR_MIN")
         self.p_rate = _vec(p.get("ARC_P_RATE", 0.05), n, "ARC_P_RATE")
         self.dz = _vec(p.get("ARC_DZ", 0.05), n, "ARC_DZ")

@@ -68,6 +68,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from operator import mul as _mul
 from typing import Sequence
 
 from onboard.estimation.motor_lag import _FLAT, LagEstimate, log_grid
@@ -149,6 +150,7 @@ class ActuatorLagFromRates:
         (self._p11, self._p12), (self._p21, self._p22) = phi
         self._g01, self._g02 = g0
         self._g11, self._g12 = g1
+        self._block_coefficients(phi, g0, g1)
         h = self.dt * self.decimation
         self._bank_e = []
         self._bank_b0 = []
@@ -161,6 +163,43 @@ class ActuatorLagFromRates:
             self._bank_b1.append(c)
         self._beta_step = math.exp(h / self.forgetting_time)   # weight growth per bank update
         self.reset()
+
+    def _block_coefficients(self, phi, g0, g1) -> None:
+        """F over a whole block of ``decimation`` samples, exactly: x(k+N) = Phi^N x(k) + sum_m H_m u_m.
+
+        Gyro (first-order hold): x(k+1) = Phi x + (G0 - G1) w_k + G1 w_k+1, so w_k+m (m = 0..N)
+        weighs Phi^(N-1-m) (G0 - G1) (m < N) + Phi^(N-m) G1 (m > 0).  Torque (zero-order hold):
+        tau_k+m (m = 0..N-1) weighs Phi^(N-1-m) G0.  The same recursion as sample by sample,
+        grouped: the filter is as exact as before at a tenth of the Python operations."""
+        n = self.decimation
+        powers = [((1.0, 0.0), (0.0, 1.0))]                # Phi^0 .. Phi^N
+        for _ in range(n):
+            (a11, a12), (a21, a22) = powers[-1]
+            (p11, p12), (p21, p22) = phi
+            powers.append(((a11 * p11 + a12 * p21, a11 * p12 + a12 * p22),
+                           (a21 * p11 + a22 * p21, a21 * p12 + a22 * p22)))
+
+        def apply(m, v):
+            return (m[0][0] * v[0] + m[0][1] * v[1], m[1][0] * v[0] + m[1][1] * v[1])
+
+        d = (g0[0] - g1[0], g0[1] - g1[1])
+        hw1, hw2 = [], []
+        for m in range(n + 1):
+            c = [0.0, 0.0]
+            if m < n:
+                x = apply(powers[n - 1 - m], d)
+                c[0] += x[0]
+                c[1] += x[1]
+            if m > 0:
+                x = apply(powers[n - m], g1)
+                c[0] += x[0]
+                c[1] += x[1]
+            hw1.append(c[0])
+            hw2.append(c[1])
+        ht = [apply(powers[n - 1 - m], g0) for m in range(n)]
+        self._hw1, self._hw2 = hw1, hw2
+        self._ht1, self._ht2 = [x[0] for x in ht], [x[1] for x in ht]
+        (self._q11, self._q12), (self._q21, self._q22) = powers[n]
 
     def reset(self) -> None:
         """Forget everything; time constants back to the prior."""
@@ -175,12 +214,15 @@ class ActuatorLagFromRates:
         self._bank_u = [0.0, 0.0, 0.0]         # F tau at the previous bank update (per axis)
         self._bank = [[0.0] * g for _ in range(3)]
         self._R = [[0.0] * 10 for _ in range(3)]          # upper triangle of sum w phi phi^T
-        self._r = [[[0.0] * 4 for _ in range(g)] for _ in range(3)]
+        self._r = [[[0.0] * g for _ in range(4)] for _ in range(3)]   # [axis][component][candidate]
         self._s = [[0.0] * g for _ in range(3)]
         self._x = [[0.0] * (g - 1) for _ in range(3)]     # sum w y_j y_j+1
         self._w = [1.0, 1.0, 1.0]
         self._sw = [0.0, 0.0, 0.0]
-        self._sub = 0
+        self._sub = 0                          # samples buffered in the current block
+        self._buf = []                         # p, q, r, tx, ty, tz of each buffered sample
+        self._pending = 3                      # next axis whose bank step is due (3: none)
+        self._block_learn = False
         self.held = [self.prior] * 3
         self.held_vehicle = self.prior
 
@@ -200,38 +242,49 @@ class ActuatorLagFromRates:
         if not (_isfinite(p) and _isfinite(q) and _isfinite(r)
                 and _isfinite(tx) and _isfinite(ty) and _isfinite(tz)):
             return False
-        x1, x2, u1, u2 = self._x1, self._x2, self._u1, self._u2
         if not self._started:                  # start at rest on the first sample: no transient
             self._started = True
-            x1[0], x1[1], x1[2] = p, q, r
-            u1[0], u1[1], u1[2] = tx, ty, tz
+            self._x1 = [p, q, r]
+            self._u1 = [tx, ty, tz]
             self._bank_u = [tx, ty, tz]
             self._bank = [[tx] * len(self.candidates), [ty] * len(self.candidates), [tz] * len(self.candidates)]
             self._w_prev = [p, q, r]
             self._t_prev = [tx, ty, tz]
             return True
-        p11, p12, p21, p22 = self._p11, self._p12, self._p21, self._p22
-        g01, g02, g11, g12 = self._g01, self._g02, self._g11, self._g12
-        wp, tp = self._w_prev, self._t_prev
-        # F on the gyro, first-order hold from w(k-1) to w(k)
-        for a, w in ((0, p), (1, q), (2, r)):
-            w0 = wp[a]
-            dw = w - w0
-            a1, a2 = x1[a], x2[a]
-            x1[a] = p11 * a1 + p12 * a2 + g01 * w0 + g11 * dw
-            x2[a] = p21 * a1 + p22 * a2 + g02 * w0 + g12 * dw
-            # F on the torque command, held over the step
-            t0 = tp[a]
-            b1, b2 = u1[a], u2[a]
-            u1[a] = p11 * b1 + p12 * b2 + g01 * t0
-            u2[a] = p21 * b1 + p22 * b2 + g02 * t0
-        wp[0], wp[1], wp[2] = p, q, r
-        tp[0], tp[1], tp[2] = tx, ty, tz
-        a = self._sub
-        self._sub = a + 1 if a + 1 < self.decimation else 0
-        if a < 3:
-            self._bank_step(a, learn)
+        a = self._pending
+        if a < 3:                              # one axis's bank per sample after a block (round robin)
+            self._pending = a + 1
+            self._bank_step(a, self._block_learn)
+        buf = self._buf
+        buf += (p, q, r, tx, ty, tz)
+        self._sub += 1
+        if self._sub == self.decimation:
+            self._filter_block(buf)
+            self._sub = 0
+            self._buf = []
+            self._block_learn = learn
+            self._pending = 0
         return True
+
+    def _filter_block(self, buf) -> None:
+        """Both F over the block's samples (eq. 2), exactly (``_block_coefficients``)."""
+        hw1, hw2, ht1, ht2 = self._hw1, self._hw2, self._ht1, self._ht2
+        q11, q12, q21, q22 = self._q11, self._q12, self._q21, self._q22
+        x1, x2, u1, u2 = self._x1, self._x2, self._u1, self._u2
+        wp, tp = self._w_prev, self._t_prev
+        for a in range(3):
+            ws = [wp[a]] + buf[a::6]
+            ts = buf[3 + a::6]
+            wp[a] = ws[-1]
+            tp_next = ts[-1]
+            ts = [tp[a]] + ts[:-1]
+            tp[a] = tp_next
+            a1, a2 = x1[a], x2[a]
+            x1[a] = q11 * a1 + q12 * a2 + sum(map(_mul, hw1, ws))
+            x2[a] = q21 * a1 + q22 * a2 + sum(map(_mul, hw2, ws))
+            b1, b2 = u1[a], u2[a]
+            u1[a] = q11 * b1 + q12 * b2 + sum(map(_mul, ht1, ts))
+            u2[a] = q21 * b1 + q22 * b2 + sum(map(_mul, ht2, ts))
 
     def _bank_step(self, a: int, learn: bool) -> None:
         """Axis a's candidate PT1 (first-order hold on F tau) and, when learning, the sums of eq. 3."""
@@ -239,10 +292,8 @@ class ActuatorLagFromRates:
         u = self._u1[a]
         u0 = self._bank_u[a]
         self._bank_u[a] = u
-        bank = self._bank[a]
-        es, b0s, b1s = self._bank_e, self._bank_b0, self._bank_b1
-        for j in range(len(bank)):
-            bank[j] = es[j] * bank[j] + b0s[j] * u0 + b1s[j] * u
+        self._bank[a] = bank = [e * y + b0 * u0 + b1 * u for y, e, b0, b1 in
+                                zip(self._bank[a], self._bank_e, self._bank_b0, self._bank_b1)]
         if not learn:
             return
         w = self._w[a] * self._beta_step
@@ -269,20 +320,11 @@ class ActuatorLagFromRates:
         R[7] += wf2 * f2
         R[8] += wf2
         R[9] += w
-        rs, ss, sx = self._r[a], self._s[a], self._x[a]
-        yp = 0.0
-        for j in range(len(bank)):
-            y = bank[j]
-            rj = rs[j]
-            rj[0] += wf0 * y
-            rj[1] += wf1 * y
-            rj[2] += wf2 * y
-            wy = w * y
-            rj[3] += wy
-            ss[j] += wy * y
-            if j:
-                sx[j - 1] += wy * yp
-            yp = y
+        r0, r1, r2, r3 = self._r[a]
+        self._r[a] = [[x + wf0 * y for x, y in zip(r0, bank)], [x + wf1 * y for x, y in zip(r1, bank)],
+                      [x + wf2 * y for x, y in zip(r2, bank)], [x + w * y for x, y in zip(r3, bank)]]
+        self._s[a] = [x + w * y * y for x, y in zip(self._s[a], bank)]
+        self._x[a] = [x + w * y0 * y1 for x, y0, y1 in zip(self._x[a], bank, bank[1:])]
 
     def _rescale(self, a: int, w: float) -> None:
         f = 1.0 / w
@@ -290,15 +332,9 @@ class ActuatorLagFromRates:
         R = self._R[a]
         for i in range(10):
             R[i] *= f
-        for rj in self._r[a]:
-            for i in range(4):
-                rj[i] *= f
-        ss = self._s[a]
-        for j in range(len(ss)):
-            ss[j] *= f
-        sx = self._x[a]
-        for j in range(len(sx)):
-            sx[j] *= f
+        self._r[a] = [[x * f for x in row] for row in self._r[a]]
+        self._s[a] = [x * f for x in self._s[a]]
+        self._x[a] = [x * f for x in self._x[a]]
 
     # --------------------------------------------------------------- results
     def _solve_axis(self, a: int):
@@ -324,7 +360,8 @@ class ActuatorLagFromRates:
                 else:
                     L[i][k] = s / L[k][k]
         thetas, vs = [], []
-        for rj, sj in zip(self._r[a], self._s[a]):
+        r_by_candidate = list(zip(*self._r[a]))
+        for rj, sj in zip(r_by_candidate, self._s[a]):
             zv = [0.0] * 4
             for i in range(4):
                 zv[i] = (rj[i] - sum(L[i][m] * zv[m] for m in range(i))) / L[i][i]
@@ -334,7 +371,7 @@ class ActuatorLagFromRates:
             thetas.append(th)
             vs.append(sj - sum(x * y for x, y in zip(rj, th)))
         # V between candidates k and k+1 (eq. 4): the cross term s_k,k+1 - r_k^T theta_k+1
-        cross = [sx - sum(x * y for x, y in zip(self._r[a][k], thetas[k + 1]))
+        cross = [sx - sum(x * y for x, y in zip(r_by_candidate[k], thetas[k + 1]))
                  for k, sx in enumerate(self._x[a])]
         return thetas, vs, cross
 

@@ -173,17 +173,18 @@ class MotorLagEstimator:
         self.bank = [[0.0] * g for _ in range(n)]
         self._s_nn = [0.0] * n
         self._s_w = [0.0] * n
-        self._s_nm = [[[0.0] * nd for _ in range(g)] for _ in range(n)]
-        self._s_mm = [[[0.0] * nd for _ in range(g)] for _ in range(n)]
+        self._s_nm = [[[0.0] * g for _ in range(nd)] for _ in range(n)]   # [motor][delay][candidate]
+        self._s_mm = [[[0.0] * g for _ in range(nd)] for _ in range(n)]
         self._w = 1.0
         self._elapsed = 0.0
         self._dt = -1.0
         self._alpha = [0.0] * g
         self._inv = [1.0] * g
         self._back = [0.0] * g
-        self._steps = (0,) * nd       # delays in control steps (set from dt)
+        self._steps = ()              # delays in control steps (set from dt)
         self._hist = [[0.0] * 1 for _ in range(n)]
-        self._hist_len = [0] * n      # valid commands in the history
+        self._hist_len = None         # valid commands in the history per motor (set from dt)
+        self._coef = {}               # dt -> (alpha, 1 / (1 - alpha), alpha / (1 - alpha)) per candidate
         self._pos = 0
         self.held = [self.prior] * n
         self.held_vehicle = self.prior
@@ -198,12 +199,17 @@ class MotorLagEstimator:
 
     def _set_dt(self, dt: float) -> None:
         self._dt = dt
-        for j, t in enumerate(self.candidates):
-            a = 1.0 - math.exp(-dt / t)
-            self._alpha[j] = a
-            self._inv[j] = 1.0 / (1.0 - a)
-            self._back[j] = a / (1.0 - a)
-        self._steps = tuple(int(round(d / dt)) for d in self.delays)
+        coef = self._coef.get(dt)
+        if coef is None:   # a new step length: exp() per candidate once, then from the cache
+            alpha = [1.0 - math.exp(-dt / t) for t in self.candidates]
+            coef = (alpha, [1.0 / (1.0 - a) for a in alpha], [a / (1.0 - a) for a in alpha])
+            if len(self._coef) < 64:
+                self._coef[dt] = coef
+        self._alpha, self._inv, self._back = coef
+        steps = tuple(int(round(d / dt)) for d in self.delays)
+        if steps == self._steps and self._hist_len is not None:
+            return          # same delay cells (e.g. no delay grid): the history stays valid
+        self._steps = steps
         depth = max(1, self._steps[-1])
         self._hist = [[0.0] * depth for _ in range(self.n_motors)]
         self._hist_len = [0] * self.n_motors
@@ -218,24 +224,29 @@ class MotorLagEstimator:
             self._set_dt(dt)
         alpha = self._alpha
         use_hist = self._steps[-1] > 0
-        if use_hist:
-            depth = len(self._hist[0])
-            pos = self._pos - 1
-            if pos < 0:
-                pos = depth - 1
-            self._pos = pos
+        bank = self.bank
+        if not use_hist:   # the common case: one comprehension per motor (eq. 1)
+            for i in range(self.n_motors):
+                c = n_cmd[i]
+                if c != c or c - c != 0.0:   # not finite: models held
+                    continue
+                bank[i] = [m + a * (c - m) for m, a in zip(bank[i], alpha)]
+            self._elapsed += dt
+            return
+        depth = len(self._hist[0])
+        pos = self._pos - 1
+        if pos < 0:
+            pos = depth - 1
+        self._pos = pos
         for i in range(self.n_motors):
             c = n_cmd[i]
             if c != c or c - c != 0.0:   # not finite: models held, delay history broken
                 self._hist_len[i] = 0
                 continue
-            m = self.bank[i]
-            for j in range(len(m)):
-                m[j] += alpha[j] * (c - m[j])
-            if use_hist:
-                self._hist[i][pos] = c
-                if self._hist_len[i] < depth:
-                    self._hist_len[i] += 1
+            bank[i] = [m + a * (c - m) for m, a in zip(bank[i], alpha)]
+            self._hist[i][pos] = c
+            if self._hist_len[i] < depth:
+                self._hist_len[i] += 1
         self._elapsed += dt
 
     def update(self, n_meas: Sequence[float]) -> bool:
@@ -257,6 +268,17 @@ class MotorLagEstimator:
             w = 1.0
         self._w = w
         self._elapsed = 0.0
+        if need == 0:      # no delay grid: two comprehensions per motor
+            s_nm, s_mm, bank = self._s_nm, self._s_mm, self.bank
+            for i in use:
+                n = n_meas[i]
+                wn = w * n
+                self._s_nn[i] += wn * n
+                self._s_w[i] += w
+                m_i = bank[i]
+                s_nm[i][0] = [s + wn * m for s, m in zip(s_nm[i][0], m_i)]
+                s_mm[i][0] = [s + w * m * m for s, m in zip(s_mm[i][0], m_i)]
+            return True
         inv, back = self._inv, self._back
         depth = len(self._hist[0])
         pos = self._pos
@@ -268,11 +290,6 @@ class MotorLagEstimator:
             hist = self._hist[i]
             snm_i, smm_i = self._s_nm[i], self._s_mm[i]
             for j, m in enumerate(self.bank[i]):
-                snm, smm = snm_i[j], smm_i[j]
-                if need == 0:
-                    snm[0] += wn * m
-                    smm[0] += w * m * m
-                    continue
                 iv, bk = inv[j], back[j]
                 k = 0
                 p = pos
@@ -284,8 +301,8 @@ class MotorLagEstimator:
                         if p == depth:
                             p = 0
                         k += 1
-                    snm[l] += wn * m
-                    smm[l] += w * m * m
+                    snm_i[l][j] += wn * m
+                    smm_i[l][j] += w * m * m
         return True
 
     def _rescale(self, w: float) -> None:
@@ -293,17 +310,18 @@ class MotorLagEstimator:
         for i in range(self.n_motors):
             self._s_nn[i] *= f
             self._s_w[i] *= f
-            for snm, smm in zip(self._s_nm[i], self._s_mm[i]):
-                for l in range(len(snm)):
-                    snm[l] *= f
-                    smm[l] *= f
+            self._s_nm[i] = [[x * f for x in row] for row in self._s_nm[i]]
+            self._s_mm[i] = [[x * f for x in row] for row in self._s_mm[i]]
 
     # --------------------------------------------------------------- results
     def _curves(self, i: int):
         """Residual V[j][l] and gain K[j][l] of motor i."""
         snn = self._s_nn[i]
         v, k = [], []
-        for snm, smm in zip(self._s_nm[i], self._s_mm[i]):
+        s_nm, s_mm = self._s_nm[i], self._s_mm[i]
+        for j in range(len(self.candidates)):
+            snm = [row[j] for row in s_nm]
+            smm = [row[j] for row in s_mm]
             v.append([snn - a * a / b if b > 0.0 else snn for a, b in zip(snm, smm)])
             k.append([a / b if b > 0.0 else 1.0 for a, b in zip(snm, smm)])
         return v, k

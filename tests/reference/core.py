@@ -206,11 +206,12 @@ class ReferenceCore(OnboardCore):
         lo, hi = self.airframe.min_speed, self.airframe.max_speed
         cmd = [lo if c < lo else hi if c > hi else c for c in cmd] if armed else cmd
         self.rotor_cmd = cmd
-        self.motor_gain.predict(cmd, dt, self.params["ARC_MOT_TAU"])
+        self.motor_gain.predict(cmd, dt, self.motor_tau)  # ARC_MOT_TAU, or the learnt T when it is < 0
         inv_max = 1.0 / hi
         self.controls[:self.n_rotors] = [c * inv_max for c in cmd]
 
         # ---- estimators fed by what the motors really do
+        self._learn_motor_tau(speeds_meas, armed)  # the motor time constant (the learner is tested alone)
         if speeds_meas is None:  # no ESC telemetry: the commanded speeds through the motor model (7.2.1)
             speeds_meas = self._model_speeds()
         sum_sq = 0.0
