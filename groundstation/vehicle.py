@@ -44,6 +44,12 @@ MONITOR_WARNINGS = (
     (mavlink.ARC_MONITOR_FLAG_GCS_LOST, "GCS lost"),
     (mavlink.ARC_MONITOR_FLAG_VEHICLE_LINK_LOST, "vehicle link lost"),
 )
+# ARC_MOTOR_TAU_SOURCE -> name (``watch --json`` motor_tau_source, the Overview)
+MOTOR_TAU_SOURCE_NAMES = {
+    mavlink.ARC_MOTOR_TAU_SOURCE_PARAMETER: "parameter",
+    mavlink.ARC_MOTOR_TAU_SOURCE_ESC: "ESC",
+    mavlink.ARC_MOTOR_TAU_SOURCE_RATES: "rates",
+}
 # ARC_INERTIA_FLAG bit -> name in ``watch --json`` (inertia_flags)
 INERTIA_FLAG_NAMES = (
     (mavlink.ARC_INERTIA_FLAG_FROZEN_BY_MONITOR, "frozen_by_monitor"),
@@ -134,6 +140,12 @@ class VehicleState:
         self.modification: int | None = None
         self.param_count_inertia = 3
         self.inertia_history = Series(6, history)  # Jxx, Jyy, Jzz, Jyz, Jxz, Jxy
+        # ARC_ACTUATOR (the motor time constant; damping and bias are not kept here yet)
+        self.motor_tau: float | None = None            # s, what the rate law's actuator model uses
+        self.motor_tau_estimate: float | None = None   # s, latest identified; None while none
+        self.motor_tau_rel_std: float | None = None
+        self.motor_tau_source: int | None = None       # ARC_MOTOR_TAU_SOURCE
+        self.motor_tau_identified = False
         # ARC_MASS
         self.mass: float | None = None
         self.mass_variance: float | None = None
@@ -356,6 +368,20 @@ class VehicleState:
         self.physical_mask = int(getattr(msg, "physical", 0) or 0)
         self.inertia_history.append(self.t_vehicle, *j, *prod)
 
+    def _arc_actuator(self, msg, now: float):
+        self.motor_tau = _finite(msg.motor_tau)
+        self.motor_tau_estimate = _finite(msg.motor_tau_estimate)
+        self.motor_tau_rel_std = _finite(msg.motor_tau_rel_std)
+        self.motor_tau_source = msg.motor_tau_source
+        self.motor_tau_identified = bool(msg.motor_tau_identified)
+
+    @property
+    def motor_tau_source_name(self) -> str | None:
+        """"parameter", "ESC" or "rates" (ARC_MOTOR_TAU_SOURCE); None before any ARC_ACTUATOR."""
+        if self.motor_tau_source is None:
+            return None
+        return MOTOR_TAU_SOURCE_NAMES.get(self.motor_tau_source, f"source {self.motor_tau_source}")
+
     def _arc_mass(self, msg, now: float):
         self.mass_flags = msg.flags
         self.mass_mode = msg.mode
@@ -405,6 +431,7 @@ _HANDLERS = {
     "ATTITUDE": VehicleState._attitude,
     "ARC_INERTIA": VehicleState._arc_inertia,
     "ARC_MASS": VehicleState._arc_mass,
+    "ARC_ACTUATOR": VehicleState._arc_actuator,
     "ARC_RATE_LOOP": VehicleState._arc_rate_loop,
     "ARC_MONITOR": VehicleState._arc_monitor,
     "NAMED_VALUE_FLOAT": VehicleState._named_value_float,

@@ -125,9 +125,22 @@ def _estimates(v: VehicleState, axis: int) -> list[Line]:
     mass_note = MASS_MODE_NAMES.get(v.mass_mode, "") if v.mass_mode is not None else ""
     lines.append(Line("mass", mass_text, "", mass_note, "dim"))
     lines.append(Line("kn", fmt(v.kn_estimate, ".4g", "N/(rad/s)²")))
+    if v.motor_tau is not None:
+        lines.append(motor_tau_line(v))
     err = v.tracking_error_rms(axis)
     lines.append(Line(f"e_{AXES[axis]}", fmt(err, ".3f", "rad/s rms"), "", AXIS_NAMES[axis], "dim"))
     return lines
+
+
+def motor_tau_line(v: VehicleState) -> Line:
+    """"motor T 31 ms (ESC, identified)": the actuator model's T, where it comes from, and whether
+    the latest fit identified it (ARC_ACTUATOR)."""
+    note = v.motor_tau_source_name or ""
+    if v.motor_tau_identified:
+        note += ", identified"
+    elif v.motor_tau_estimate is not None and v.motor_tau_source != mavlink.ARC_MOTOR_TAU_SOURCE_PARAMETER:
+        note += ", held"
+    return Line("motor", f"T {1000.0 * v.motor_tau:.0f} ms", "", note, "ok" if v.motor_tau_identified else "dim")
 
 
 def _vehicle(v: VehicleState, now: float) -> list[Line]:
@@ -209,6 +222,9 @@ def summary(v: VehicleState | None, link: LinkStats, now: float) -> dict:
         "mass_estimate": v.mass_estimate() if v is not None else None,
         "mass_variance": v.mass_variance if v is not None else None,
         "kn_estimate": v.kn_estimate if v is not None else None,
+        "motor_tau": v.motor_tau if v is not None else None,
+        "motor_tau_source": v.motor_tau_source_name if v is not None else None,
+        "motor_tau_identified": v.motor_tau_identified if v is not None and v.motor_tau is not None else None,
         "controller": v.controller_name if v is not None and v.controller is not None else None,
         "adapting": v.adapting if v is not None and v.inertia is not None else None,
         "cpu_load_pct": v.cpu_load_pct if v is not None else None,

@@ -92,6 +92,7 @@ class OnboardCore(VehicleState, Commanding):
             self.statustext(_INFO, f"ARC: resumed motor T {1000.0 * saved['motor_tau']:.0f} ms")
         self.motor_tau_auto = p["ARC_MOT_TAU"] < 0.0
         self.motor_tau = self.motor_tau_learner.best if self.motor_tau_auto else p["ARC_MOT_TAU"]
+        self.motor_tau_source = 0    # ARC_MOTOR_TAU_SOURCE of motor_tau: 0 parameter (or prior), 1 ESC, 2 rates
 
         # Algorithms.
         self.mrac = RateMRAC(k_gain=p["ARC_K"], gamma=p["ARC_GAMMA"], ref_tau=p["ARC_REF_TAU"],
@@ -189,7 +190,9 @@ class OnboardCore(VehicleState, Commanding):
             self.mrac.reference.set_tau(value)
         elif name == "ARC_MOT_TAU":
             self.motor_tau_auto = value < 0.0
-            self.motor_tau = self.motor_tau_learner.best if self.motor_tau_auto else value
+            learner = self.motor_tau_learner
+            self.motor_tau = learner.best if self.motor_tau_auto else value
+            self.motor_tau_source = learner.source if self.motor_tau_auto and learner.identified else 0
             self.mrac.set_actuator_tau(self.motor_tau)
         elif name == "ARC_NORM":
             self.mrac.set_norm_margin(value)
@@ -459,16 +462,9 @@ class OnboardCore(VehicleState, Commanding):
             tau = learner.proposal(self.motor_tau)
             if tau is not None:
                 self.motor_tau = tau
+                self.motor_tau_source = learner.source
                 self.mrac.set_actuator_tau(tau)
                 self.statustext(_INFO, f"ARC: motor T {1000.0 * tau:.0f} ms ({SOURCE_NAMES[learner.source]})")
-
-    @property
-    def motor_tau_source(self) -> int:
-        """ARC_MOTOR_TAU_SOURCE of the T the law uses: 0 the parameter (or the prior), 1 ESC, 2 rates."""
-        learner = self.motor_tau_learner
-        if self.motor_tau_auto and learner.estimate == self.motor_tau and learner.source:
-            return learner.source
-        return 0
 
     def _model_speeds(self):
         """Rotor speeds the motor model predicts for the commands (gain x unit-gain PT1)."""

@@ -18,7 +18,7 @@ from sim.vehicle import Vehicle
 
 class Flight:
     def __init__(self, vehicle="hummingbird", *, params=None, auto=True, test_stand=False, seed=0,
-                 saved=None, **vehicle_kwargs):
+                 saved=None, esc=True, **vehicle_kwargs):
         path = resolve_vehicle(vehicle)
         self.vehicle = Vehicle(str(path), seed=seed, rotational_only=test_stand, **vehicle_kwargs)
         values = {p.name: p.default for p in PARAMS}
@@ -26,6 +26,7 @@ class Flight:
         self.core = OnboardCore(load_airframe(path), values, saved, test_stand=test_stand, auto=auto)
         self.dt = 0.001
         self.steps = 0
+        self.esc = esc               # ESC_STATUS at 250 Hz, or none (a vehicle without ESC telemetry)
 
     def step(self):
         v, core = self.vehicle, self.core
@@ -33,7 +34,7 @@ class Flight:
             x, y, z = v.position
             core.on_state(SimpleNamespace(attitude_quaternion=list(v.quaternion), alt=int(round(-z * 1000)),
                                           vz=int(round(v.velocity[2] * 100))))
-            speeds = v.rotor_speeds
+            speeds = v.rotor_speeds if self.esc else ()
             for first in range(0, len(speeds), 4):
                 chunk = list(speeds[first:first + 4]) + [0.0] * (4 - len(speeds[first:first + 4]))
                 core.on_esc(SimpleNamespace(index=first, time_usec=v.time_us,

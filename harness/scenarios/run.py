@@ -87,6 +87,7 @@ class Telemetry:
         self.mass_t, self.mass = [], []
         self.statustext = []
         self.monitor_t, self.monitor_flags = [], []
+        self.actuator = None         # the last ARC_ACTUATOR
         self.messages = 0
 
     def add(self, msg) -> None:
@@ -107,6 +108,8 @@ class Telemetry:
         elif kind == "ARC_MONITOR":
             self.monitor_t.append(msg.time_boot_ms * 1e-3)
             self.monitor_flags.append(msg.flags)
+        elif kind == "ARC_ACTUATOR":
+            self.actuator = msg
 
 
 def run_scenario(name: str, vehicle: str | None = None, params: dict | None = None, seed: int = 0,
@@ -222,12 +225,32 @@ def _run_one(name, vehicle, params, seed, duration, wall_timeout, keep_dir, same
     if caught is not None:
         before = [max(abs(x) for x in e) for t, e in zip(telemetry.rate_t, telemetry.rate_errors) if t <= caught]
         summary["tracking_error_at_flag"] = max(before, default=None)
+    summary.update(motor_tau_summary(telemetry.actuator, config, scenario.motor_dynamics))
     summary["telemetry_messages"] = telemetry.messages
     summary["statustext"] = telemetry.statustext[-20:]
     summary["workdir"] = workdir
     summary["_telemetry"] = telemetry
     summary["_truth_rows"] = truth_rows
     return summary
+
+
+def motor_tau_summary(actuator, config, motor_dynamics: bool = True) -> dict:
+    """The motor time constant at the end: the law's, the latest identified (None while none),
+    where the law's came from, and the vehicle file's (the mean over motors; 0 without motor dynamics)."""
+    from protocol.dialect import mavlink
+
+    names = {mavlink.ARC_MOTOR_TAU_SOURCE_PARAMETER: "parameter", mavlink.ARC_MOTOR_TAU_SOURCE_ESC: "ESC",
+             mavlink.ARC_MOTOR_TAU_SOURCE_RATES: "rates"}
+    motors = config.motors
+    per_motor = motors.time_constants or (motors.time_constant,)
+    out = {"motor_tau_true": (sum(per_motor) / len(per_motor)) if motor_dynamics else 0.0,
+           "motor_tau": None, "motor_tau_estimate": None, "motor_tau_source": None, "motor_tau_identified": None}
+    if actuator is not None:
+        est = actuator.motor_tau_estimate
+        out.update(motor_tau=actuator.motor_tau, motor_tau_estimate=est if math.isfinite(est) else None,
+                   motor_tau_source=names.get(actuator.motor_tau_source, str(actuator.motor_tau_source)),
+                   motor_tau_identified=bool(actuator.motor_tau_identified))
+    return out
 
 
 def with_payload(vehicle_path, config, scenario: Scenario, workdir: str) -> str:

@@ -49,7 +49,7 @@ class MotorTauLearner:
     """T from ESC speeds or the rate response, and whether the law should switch to it."""
 
     def __init__(self, n_motors: int, max_speed: float, dt: float = 0.001, prior: float = MOTOR_TAU_PRIOR):
-        self.prior = float(prior)
+        self.prior = self.default_prior = float(prior)
         self.esc = MotorLagEstimator(n_motors, max_speed, prior=self.prior)
         self.rates = ActuatorLagFromRates(dt=dt, decimation=RATES_DECIMATION, prior=self.prior)
         self._cmds = []              # rotor commands since the last ESC sample (one list per step)
@@ -74,7 +74,8 @@ class MotorTauLearner:
         return True
 
     def reset(self) -> None:
-        """Forget what was learnt (the prior stays)."""
+        """Forget what was learnt, a restored T too: back to the default prior."""
+        self.prior = self.default_prior
         self.esc.reset()
         self.rates.reset()
         self.esc.restore([self.prior] * self.esc.n_motors, self.prior)

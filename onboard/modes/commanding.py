@@ -54,7 +54,7 @@ class Commanding:
         return int(100 * self.manoeuvre.progress(sup.calibration_time(self.t)))
 
     def reset_estimates(self, mask: int) -> Verdict:
-        """Reset estimates: bit 0 inertia, 1 mass, 2 motor gains (0: all)."""
+        """Reset estimates: bit 0 inertia, 1 mass, 2 motor gains and the learnt motor time constant (0: all)."""
         mask = mask or 7
         p = self.params
         if mask & 1:
@@ -68,6 +68,11 @@ class Commanding:
             self.plausibility.reset(p["MASS_INIT"])
         if mask & 4:
             self.motor_gain.reset()
+            self.motor_tau_learner.reset()
+            if self.motor_tau_auto:
+                self.motor_tau = self.motor_tau_learner.best
+                self.motor_tau_source = 0
+                self.mrac.set_actuator_tau(self.motor_tau)
         return Verdict(True, "ARC: estimates reset")
 
     def set_controller(self, kind: float) -> Verdict:

@@ -31,6 +31,7 @@ STATE_FILE = "arc_state.json"
 TEMP_PREFIX = ".arc_state."
 FORMAT_VERSION = 1
 MOTOR_GAIN_RANGE = (0.5, 1.5)  # onboard.control.motor_gain.MotorGainEstimator's default clamp
+MOTOR_TAU_MAX = 1.0            # s, ARC_MOT_TAU's upper limit
 
 
 def airframe_fingerprint(airframe) -> str:
@@ -206,7 +207,7 @@ def check_state(data: dict, table, n_rotors: int) -> tuple[dict, list[str]]:
 
     Parameters must pass ``protocol.params.validate``; ``inertia`` 3 or 6 finite numbers (an
     estimate early in adaptation may be slightly negative: it is what was learnt); ``mass`` and ``mass_variance`` finite and positive; ``motor_gains``
-    ``n_rotors`` finite numbers within the estimator's clamp.
+    ``n_rotors`` finite numbers within the estimator's clamp; ``motor_tau`` within (0, 1] s.
     """
     from protocol.params import validate
 
@@ -231,6 +232,12 @@ def check_state(data: dict, table, n_rotors: int) -> tuple[dict, list[str]]:
             clean["inertia"] = [float(v) for v in inertia]
         else:
             problems.append("saved inertia is not 3 or 6 finite numbers: dropped")
+    tau = data.get("motor_tau")
+    if tau is not None:   # the learnt motor time constant [s]: the prior of the next flight
+        if _finite_number(tau) and 0.0 < tau <= MOTOR_TAU_MAX:
+            clean["motor_tau"] = float(tau)
+        else:
+            problems.append(f"saved motor_tau {tau!r} is not a time constant in (0, {MOTOR_TAU_MAX:g}] s: dropped")
     for key in ("mass", "mass_variance"):
         value = data.get(key)
         if value is None:
@@ -247,7 +254,7 @@ def check_state(data: dict, table, n_rotors: int) -> tuple[dict, list[str]]:
         else:
             problems.append(f"saved motor gains are not {n_rotors} numbers within [{lo}, {hi}]: dropped")
     for key, value in data.items():
-        if key not in clean and key not in ("params", "inertia", "mass", "mass_variance", "motor_gains"):
+        if key not in clean and key not in ("params", "inertia", "mass", "mass_variance", "motor_gains", "motor_tau"):
             clean[key] = value  # other keys (a newer core's) pass through untouched
     return clean, problems
 
@@ -259,7 +266,15 @@ def learned_state(core) -> dict:
         "mass": core.mass.mass if core.mass_learned else None,
         "mass_variance": core.mass.variance if core.mass_learned else None,
         "motor_gains": list(core.motor_gain.gains),
+        "motor_tau": _learnt_motor_tau(core),
     }
+
+
+def _learnt_motor_tau(core):
+    """The identified (or restored) motor time constant [s], None while nothing was learnt."""
+    learner = getattr(core, "motor_tau_learner", None)
+    est = learner.estimate if learner is not None else math.nan
+    return est if math.isfinite(est) and est > 0.0 else None
 
 
 def apply_learned(core, state: dict) -> list[str]:
