@@ -452,9 +452,9 @@ class OnboardCore(VehicleState, Commanding):
             fresh = self.esc_fresh
             self.esc_fresh = False
             learner.esc_step(self.t, self.rotor_cmd, speeds_meas if fresh else None)
-        else:
-            learn = armed and self.adapting and (self.supervisor.calibrating or self.excitation.excited_mask != 0)
-            learner.rates_step(self.gyro, self.torque, learn)
+        else:  # (adapting implies armed)
+            learner.rates.update(self.gyro, self.torque,
+                                 self.adapting and (self.supervisor.calibrating or True in self.excitation.excited))
         if self.t < learner.next_evaluation:
             return
         learner.evaluate(self.t, speeds_meas is not None)

@@ -58,7 +58,8 @@ def test_esc_blocks_identify_a_known_pt1_and_nan_samples_do_not_poison_it():
     esc = learner.esc
     assert all(math.isfinite(x) for row in esc.bank for x in row)
     assert all(math.isfinite(x) for m in esc._s_nm for row in m for x in row)
-    assert learner.rates_step((math.nan, 0.0, 0.0), (0.0, 0.0, 0.0), True) is None
+    assert learner.rates.update((math.nan, 0.0, 0.0), (0.0, 0.0, 0.0), True) is False
+    assert learner.rates.update((0.0, 0.0, 0.0), (0.0, -math.inf, 0.0), True) is False
     assert learner.rates._sub == 0 and not learner.rates._started
 
 

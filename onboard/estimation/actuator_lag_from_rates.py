@@ -42,9 +42,11 @@ is (noise power of s F w) / (power of w_dot in the pass band): < 1 % for lam = 2
 Discretisation.  The gyro w(k) is a sample of a continuous signal: F is driven with a first-order
 hold (exact for a w linear between samples; a zero-order hold would delay it by dt / 2 and bias
 T by that much).  tau_cmd(k) is held over [t_k, t_k+1) by the motors: F is driven with a zero-
-order hold, exact.  Both F run at the sample rate; the candidate PT1 run at rate / decimation
-(default 250 Hz) on the smooth F tau_cmd with a first-order hold, one axis per sub-step
-(round robin), so no sample costs more than one axis's bank update.
+order hold, exact.  Both F advance once per block of ``decimation`` samples (default 4: 250 Hz)
+by the same recursion grouped over the block (``_block_coefficients``: exact, a dot product per
+state instead of a step per sample); a sample in between only buffers its six numbers.  The
+candidate PT1 run at rate / decimation on the smooth F tau_cmd with a first-order hold, one axis
+per sample after a block (round robin), so no sample costs more than one block or one axis.
 
 What T means here.  T is the lag between the torque command and the body's response: motor
 lag, plus any delay in the loop (gyro filtering, the control step's computation), absorbed to
@@ -239,9 +241,8 @@ class ActuatorLagFromRates:
         """One control step: the gyro rates now [rad/s] and the torque command sent for the next dt [N m]."""
         p, q, r = rates[0], rates[1], rates[2]
         tx, ty, tz = torque[0], torque[1], torque[2]
-        if not (_isfinite(p) and _isfinite(q) and _isfinite(r)
-                and _isfinite(tx) and _isfinite(ty) and _isfinite(tz)):
-            return False
+        if (p - p) + (q - q) + (r - r) + (tx - tx) + (ty - ty) + (tz - tz) != 0.0:
+            return False    # x - x is NaN for a NaN or an infinity: one test for all six
         if not self._started:                  # start at rest on the first sample: no transient
             self._started = True
             self._x1 = [p, q, r]

@@ -8,9 +8,10 @@ sec. 5.3.2 pseudo-hedging; docs/motor_lag.md).
   keeps the input's integral, so the response differs from the sample-by-sample one only by the
   commands' variation within the block: second order in block / T, under 1 % of that variation
   for a 4 ms block and T >= 30 ms), then the speeds measured at that sample teach it;
-* without, ``ActuatorLagFromRates`` (``actuator_lag_from_rates``) on the gyro and the torque
-  command, learning only while ``learn`` says the rates are excited (the calibration manoeuvre,
-  the excitation monitor's verdict), its filters and bank at 1 kHz / ``RATES_DECIMATION``.
+* without, ``ActuatorLagFromRates`` (``actuator_lag_from_rates``, the caller feeds ``rates``
+  directly: one call per sample) on the gyro and the torque command, learning only while the
+  rates are excited (the calibration manoeuvre, the excitation monitor's verdict), its filters
+  and bank at 1 kHz / ``RATES_DECIMATION``.
 
 ``evaluate`` (every ``ESTIMATE_PERIOD_S`` of sample time, not per sample) runs the active
 estimator's ``estimate``; ``proposal`` returns the T the law should switch to, or None: only an
@@ -101,7 +102,7 @@ class MotorTauLearner:
             t0 = self._block_t
             self._block_t = t
             self._cmds = [rotor_cmd]
-            if cmds and t0 is not None:
+            if cmds and t0 is not None:   # (after a gap the block is long: re-synchronise only)
                 h = t - t0
                 if h > 0.0:
                     k = 1.0 / len(cmds)
@@ -110,13 +111,6 @@ class MotorTauLearner:
                         self.esc_samples += 1
             return
         self._cmds.append(rotor_cmd)
-
-    def rates_step(self, gyro, torque, learn: bool) -> None:
-        """One control step without ESC telemetry: gyro [rad/s], torque command [Nm], excited or not."""
-        self.rates.update(gyro, torque, learn)
-        if self._cmds:     # ESC telemetry stopped: its block starts afresh when it returns
-            self._cmds = []
-            self._block_t = None
 
     # --------------------------------------------------------------- results
     def evaluate(self, t: float, with_esc: bool) -> None:
