@@ -186,22 +186,35 @@ class TorqueBound:
         self.capacity = capacity
         self.last = None
 
-    def estimate_error_prior(self, estimate) -> float:
-        """m2: the largest ||J_hat - J|| over J in the prior box."""
+    def estimate_error_prior(self, estimate, box=None) -> float:
+        """m2: the largest ||J_hat - J|| over J in the prior box (or in ``box`` = (lo, hi))."""
+        lo, hi = box if box is not None else (self.lo, self.hi)
         s = 0.0
-        for jh, a, b in zip(estimate, self.lo, self.hi):
+        for jh, a, b in zip(estimate, lo, hi):
             d = max(abs(jh - a), abs(b - jh))
             s += d * d
         return _sqrt(s)
 
-    def bound(self, error_norm: float, estimate, eta1: float, eta2: float):
-        """(M, m1_bar, m2_bar) from the current ||e|| and estimate and the reference bounds."""
-        return torque_bound(error_norm, self.estimate_error_prior(estimate), eta1, eta2, self.m_j,
-                            self.sigma_j_sup, self.sigma_j_inf, self.q_min, self.q_max, self.k_max, self.n_params)
+    def bound(self, error_norm: float, estimate, eta1: float, eta2: float, box=None):
+        """(M, m1_bar, m2_bar) from the current ||e|| and estimate and the reference bounds.
 
-    def check(self, error_norm: float, estimate, eta1: float, eta2: float, thrust: float) -> TorqueBoundResult:
+        ``box`` = (lo, hi), 3 entries each: a tighter box of the principal moments than the prior
+        (what the caller has learnt, e.g. a band around a converged estimate); it narrows m2 and,
+        for the diagonal law, the eigenvalue bounds sigma_J_inf/sup, and m_J.  Products keep the prior."""
+        sup, inf, m_j = self.sigma_j_sup, self.sigma_j_inf, self.m_j
+        if box is not None:
+            lo3, hi3 = [float(x) for x in box[0]], [float(x) for x in box[1]]
+            box = (lo3 + self.lo[3:], hi3 + self.hi[3:])
+            m_j = _sqrt(sum(max(abs(a), abs(b)) ** 2 for a, b in zip(*box)))
+            if self.n_params == 3 and min(lo3) > 0.0:
+                sup, inf = max(hi3), min(lo3)
+        return torque_bound(error_norm, self.estimate_error_prior(estimate, box), eta1, eta2, m_j,
+                            sup, inf, self.q_min, self.q_max, self.k_max, self.n_params)
+
+    def check(self, error_norm: float, estimate, eta1: float, eta2: float, thrust: float,
+              box=None) -> TorqueBoundResult:
         """The bound against the capacity at collective ``thrust``; ``would_saturate`` before it happens."""
-        m, m1b, m2b = self.bound(error_norm, estimate, eta1, eta2)
+        m, m1b, m2b = self.bound(error_norm, estimate, eta1, eta2, box)
         if self.capacity is None:
             avail, axes = math.inf, (math.inf, math.inf, math.inf)
         else:

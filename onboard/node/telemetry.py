@@ -95,7 +95,9 @@ def messages(core, name: str, mav, t: float | None = None) -> list:
         flags = ((32 if core.saturated else 0) | (0 if core.mass_plausible or not core.mass_learned else 8)
                  | core.drift.flags)
         bound, available = torque_bound_check(core)
-        if bound > available:
+        if bound > available and core.supervisor.armed and core.airborne and all(core.excitation.converged[:3]):
+            # on the ground the rotors give no torque; before every moment has converged the bound
+            # assumes the whole prior box (ARC_J_MIN..ARC_J_MAX) and exceeds any vehicle's rotors
             flags |= 16
         return [mav.arc_monitor_encode(t_ms, flags, _finite(bound), _finite(available), 0.0, 0)]
     if name == "NAMED_VALUE_FLOAT":
@@ -132,10 +134,26 @@ def torque_bound_check(core) -> tuple[float, float]:
         eta2 = eta1 / core.params["ARC_REF_TAU"]
     est = [max(x, 1e-9) if i < 3 else x for i, x in enumerate(core.mrac.estimate)]
     try:
-        result = core.torque_bound.check(math.sqrt(sum(x * x for x in e)), est, eta1, eta2, core.thrust)
+        result = core.torque_bound.check(math.sqrt(sum(x * x for x in e)), est, eta1, eta2, core.thrust,
+                                         learnt_box(core.excitation.converged, est, core.torque_bound))
     except (ValueError, ZeroDivisionError, OverflowError):
         return 0.0, 0.0
     return result.bound, result.available
+
+
+LEARNT_BAND = 0.1  # relative half-width of the box around a converged moment (5x the convergence band)
+
+
+def learnt_box(converged, estimate, bound):
+    """The box of the principal moments the bound may assume: LEARNT_BAND around each converged
+    moment, the prior (ARC_J_MIN..ARC_J_MAX) for the others; None while nothing has converged.
+    Without it the bound of a calibrated vehicle in a steady hover is the prior's worst case,
+    always above what the rotors can give, and its flag is a warning users learn to ignore."""
+    if not any(converged[:3]):
+        return None
+    lo = [estimate[i] * (1.0 - LEARNT_BAND) if converged[i] else bound.lo[i] for i in range(3)]
+    hi = [estimate[i] * (1.0 + LEARNT_BAND) if converged[i] else bound.hi[i] for i in range(3)]
+    return lo, hi
 
 
 def _finite(value: float) -> float:

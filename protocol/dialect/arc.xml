@@ -88,7 +88,7 @@
         <description>The mass estimate is implausible.</description>
       </entry>
       <entry value="16" name="ARC_MONITOR_FLAG_TORQUE_BOUND">
-        <description>The torque bound of eq. 5.51 exceeds the torque the actuators can deliver.</description>
+        <description>The torque bound of eq. 5.51 exceeds the torque the actuators can deliver. Raised only in flight once every principal moment has converged (the bound then assumes a 10 % box around the estimate; with the prior box ARC_J_MIN..ARC_J_MAX it exceeds any vehicle's rotors).</description>
       </entry>
       <entry value="32" name="ARC_MONITOR_FLAG_SATURATED">
         <description>At least one rotor command is saturated.</description>
