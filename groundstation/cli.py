@@ -18,7 +18,8 @@ frozen), inertia_state [3] (per axis "converged"; "learning": adapting, not yet 
 "zero": no estimate, the rate loop on feedback alone; "implausible": the moment is not physical;
 "stopped": adaptation off by the user; null: not adapting), inertia_flags (the ARC_INERTIA flags
 set: frozen_by_monitor, implausible, zero, stopped_by_user), mass_estimate, mass_variance,
-kn_estimate, cpu_load_pct, battery_voltage_v/_current_a/_remaining_pct, armed, mode, controller,
+kn_estimate, damping_estimate [3] (the learnt rate damping D, Nm s/rad, per axis) and
+bias_estimate [3] (torque bias b, Nm; both null before any ARC_ACTUATOR), cpu_load_pct, battery_voltage_v/_current_a/_remaining_pct, armed, mode, controller,
 adapting, warnings, sysid, link {packet_loss_pct, msgs_per_s, bytes_per_s, heartbeat_age_s, received,
 lost}, t. Unknown values are null (inertia_state and inertia_flags before any ARC_INERTIA).
 

@@ -134,6 +134,9 @@ class VehicleState:
         self.modification: int | None = None
         self.param_count_inertia = 3
         self.inertia_history = Series(6, history)  # Jxx, Jyy, Jzz, Jyz, Jxz, Jxy
+        # ARC_ACTUATOR: the rotational model's learnt damping D (Nm s/rad) and bias b (Nm) per axis
+        self.damping: tuple[float, float, float] | None = None
+        self.bias: tuple[float, float, float] | None = None
         # ARC_MASS
         self.mass: float | None = None
         self.mass_variance: float | None = None
@@ -356,6 +359,12 @@ class VehicleState:
         self.physical_mask = int(getattr(msg, "physical", 0) or 0)
         self.inertia_history.append(self.t_vehicle, *j, *prod)
 
+    def _arc_actuator(self, msg, now: float):
+        d = tuple(float(v) for v in msg.damping)
+        b = tuple(float(v) for v in msg.bias)
+        if all(math.isfinite(v) for v in d + b):
+            self.damping, self.bias = d, b  # type: ignore[assignment]
+
     def _arc_mass(self, msg, now: float):
         self.mass_flags = msg.flags
         self.mass_mode = msg.mode
@@ -405,6 +414,7 @@ _HANDLERS = {
     "ATTITUDE": VehicleState._attitude,
     "ARC_INERTIA": VehicleState._arc_inertia,
     "ARC_MASS": VehicleState._arc_mass,
+    "ARC_ACTUATOR": VehicleState._arc_actuator,
     "ARC_RATE_LOOP": VehicleState._arc_rate_loop,
     "ARC_MONITOR": VehicleState._arc_monitor,
     "NAMED_VALUE_FLOAT": VehicleState._named_value_float,

@@ -116,6 +116,9 @@ def _estimates(v: VehicleState, axis: int) -> list[Line]:
         lines.append(Line(label, f"{value} kg·m²" if j is not None else DASH, "", note, level))
     if v.param_count_inertia == 6:
         lines.append(Line("J×", "  ".join(f"{lbl} {fmt_sci(p)}" for lbl, p in zip(PRODUCT_LABELS, v.products))))
+    if v.damping is not None and v.bias is not None:  # from an onboard that sends ARC_ACTUATOR
+        lines.append(Line("D", "  ".join(f"{a} {fmt_sci(x)}" for a, x in zip(AXES, v.damping)), "", "N·m·s", "dim"))
+        lines.append(Line("b", "  ".join(f"{a} {fmt_sci(x)}" for a, x in zip(AXES, v.bias)), "", "N·m", "dim"))
     mass = v.mass_estimate()
     if mass is not None and v.mass_variance is not None and v.mass_variance >= 0:
         sigma2 = 2.0 * math.sqrt(v.mass_variance)
@@ -209,6 +212,8 @@ def summary(v: VehicleState | None, link: LinkStats, now: float) -> dict:
         "mass_estimate": v.mass_estimate() if v is not None else None,
         "mass_variance": v.mass_variance if v is not None else None,
         "kn_estimate": v.kn_estimate if v is not None else None,
+        "damping_estimate": list(v.damping) if v is not None and v.damping is not None else None,
+        "bias_estimate": list(v.bias) if v is not None and v.bias is not None else None,
         "controller": v.controller_name if v is not None and v.controller is not None else None,
         "adapting": v.adapting if v is not None and v.inertia is not None else None,
         "cpu_load_pct": v.cpu_load_pct if v is not None else None,

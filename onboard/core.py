@@ -86,7 +86,8 @@ class OnboardCore(VehicleState, Commanding):
         # Algorithms.
         self.mrac = RateMRAC(k_gain=p["ARC_K"], gamma=p["ARC_GAMMA"], ref_tau=p["ARC_REF_TAU"],
                              actuator_tau=p["ARC_MOT_TAU"], n_params=int(p["ARC_PARAMS"]),
-                             norm_margin=p["ARC_NORM"])
+                             norm_margin=p["ARC_NORM"], damping=bool(p["ARC_DAMP"]))
+        self.mrac.set_damping_bounds(*damping_bounds(self.allocator))
         init = [p["ARC_JXX_INIT"], p["ARC_JYY_INIT"], p["ARC_JZZ_INIT"]]
         if saved and saved.get("inertia") and not any(init):
             self.mrac.set_estimate(saved["inertia"][: self.mrac.n_params] if len(saved["inertia"]) >= self.mrac.n_params
@@ -149,6 +150,8 @@ class OnboardCore(VehicleState, Commanding):
         self.kn = kn
         self.allocator = Allocator(dataclasses.replace(self.airframe, kn=kn))
         self.max_thrust = self.allocator.max_thrust
+        if hasattr(self, "mrac"):
+            self.mrac.set_damping_bounds(*damping_bounds(self.allocator))
 
     def _mass_kn(self) -> float:
         """The thrust constant of the mass estimator: MASS_KN when set (thesis 6.3 case II), else allocation's."""
@@ -183,6 +186,8 @@ class OnboardCore(VehicleState, Commanding):
             self.mrac.set_actuator_tau(value)
         elif name == "ARC_NORM":
             self.mrac.set_norm_margin(value)
+        elif name == "ARC_DAMP":
+            self.mrac.set_damping(bool(value))
         elif name == "ARC_P_RATE":
             self.baseline.set_gains(value)
         elif name == "ARC_ATT_P":
@@ -511,6 +516,21 @@ class OnboardCore(VehicleState, Commanding):
     # ================================================================= out
     def statustext(self, severity: Severity, text: str) -> None:
         self.outbox.append((severity, text))
+
+
+# The projection's box for the learnt damping and bias (RateMRAC.set_damping_bounds): the damping
+# torque at DAMPING_RATE_REF (rad/s) and the bias each at most this fraction of the axis's torque
+# authority (sum_j |B_ij| f_max / 2: half the rotors at full thrust, half at none).
+DAMPING_RATE_REF = 1.0
+DAMPING_AUTHORITY_FRACTION = 0.25
+BIAS_AUTHORITY_FRACTION = 0.2
+
+
+def damping_bounds(allocator) -> tuple[list, list]:
+    """(D_max, b_max) per axis (Nm s/rad, Nm) from the allocation's torque authority."""
+    authority = [0.5 * allocator.f_max * sum(abs(v) for v in row) for row in allocator.effectiveness[:3]]
+    return ([DAMPING_AUTHORITY_FRACTION * a / DAMPING_RATE_REF for a in authority],
+            [BIAS_AUTHORITY_FRACTION * a for a in authority])
 
 
 def _mass_mode(value) -> MassMode:

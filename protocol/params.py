@@ -111,6 +111,8 @@ PARAMS: tuple[ParamDef, ...] = (
     _real("ARC_REF_TAU", 0.1, 0.005, 5.0, "s", "Time constant of the first-order rate reference model"),
     _real("ARC_MOT_TAU", 0.05, 0.0, 1.0, "s", "Motor time constant the law's actuator model assumes (sec. 5.3.2)"),
     _int("ARC_PARAMS", 3, 3, 6, "Adapted inertia parameters", choices=((3, "diagonal"), (6, "full tensor"))),
+    _int("ARC_DAMP", 1, 0, 1, "Rotational model: also learn the per-axis rate damping D (Nm s/rad) and torque bias b (Nm) of tau = J w' + w x J w + D w + b",
+         choices=((0, "off (eq. 5.1)"), (1, "damping and bias"))),
     _int("ARC_MOD", 0, 0, 4, "Adaptation law modification",
          choices=((0, "none"), (1, "dead-zone"), (2, "sigma"), (3, "e-modification"), (4, "projection"))),
     _real("ARC_DZ", 0.05, 0.0, 10.0, "rad/s", "Dead-zone width on the rate tracking error"),

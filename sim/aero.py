@@ -131,6 +131,36 @@ def default_coefficients(rotor_radius: float, kn: float, max_speed: float, *, sp
             "tip_mach": max_speed * r / SPEED_OF_SOUND}
 
 
+def hover_damping(rotors, *, inflow_thrust: float, rotor_drag: float, flapping: float, rotor_radius: float,
+                  kn: float, mass: float, gravity: float = 9.80665, com=(0.0, 0.0, 0.0)) -> tuple[float, float, float]:
+    """(D_x, D_y, D_z) N m s/rad: the body-rate damping of the loads above, linearised at hover.
+
+    At hover (no airspeed, equal rotor speeds n_h = sqrt(m g / (N kn)): the rotors' thrusts share
+    the weight equally, exact for a CoM at the rotors' centroid) a small body rate w gives each hub
+    the local airspeed w x r_i; the inflow term and the in-plane term are linear in it, so the torque
+    about the CoM is -D w with
+
+        D_x = n_h sum_i (c_a r_i,y^2 + c_d r_i,z^2),   D_y = n_h sum_i (c_a r_i,x^2 + c_d r_i,z^2),
+        D_z = n_h c_d sum_i (r_i,x^2 + r_i,y^2),       c_d = rotor_drag + flapping kn / R,
+
+    the diagonal of the linearisation (the cross terms -n_h c_a sum r_x r_y, -n_h c_d sum r_z r_x ...
+    vanish for a symmetric frame).  The truth a learnt D is compared with.
+    """
+    if not (kn > 0.0 and mass > 0.0 and len(rotors) > 0):
+        raise ValueError("hover damping needs kn > 0, mass > 0 and at least one rotor")
+    n_h = math.sqrt(mass * gravity / (len(rotors) * kn))
+    c_a = float(inflow_thrust)
+    c_d = float(rotor_drag) + float(flapping) * kn / float(rotor_radius)
+    cx, cy, cz = (float(v) for v in com)
+    dx = dy = dz = 0.0
+    for rotor in rotors:
+        rx, ry, rz = rotor.position[0] - cx, rotor.position[1] - cy, rotor.position[2] - cz
+        dx += c_a * ry * ry + c_d * rz * rz
+        dy += c_a * rx * rx + c_d * rz * rz
+        dz += c_d * (rx * rx + ry * ry)
+    return n_h * dx, n_h * dy, n_h * dz
+
+
 class Aero:
     """The aerodynamic loads of the module docstring for one vehicle (plain floats, per step).
 

@@ -29,7 +29,8 @@ def params(**overrides):
     values = {p.name: coerce(p, p.default) for p in PARAMS}
     # ARC_MON 1: the drift monitor warns only (the batch does not vectorise its freeze, ARC_MON 2)
     # ARC_NORM 0: the thesis's plain gradient law (the batch does not vectorise the normalisation)
-    values.update({"ARC_K": 1.0, "ARC_GAMMA": 1.0, "ARC_MON": 1, "ARC_NORM": 0.0})
+    # ARC_DAMP 0: the thesis's rotational model (the batch does not vectorise the damping and bias columns)
+    values.update({"ARC_K": 1.0, "ARC_GAMMA": 1.0, "ARC_MON": 1, "ARC_NORM": 0.0, "ARC_DAMP": 0})
     values.update(overrides)
     return values
 

@@ -462,6 +462,27 @@ def reference_mrac_update(m, des_x, des_y, des_z, p, q, r, dt, adapt=True):
         tx += f[c] * j[c]
         ty += f[n + c] * j[c]
         tz += f[2 * n + c] * j[c]
+    if m.damp_enabled:
+        # tau += D_hat w_ref + b_hat; the columns' regressor G w_ref, G 1 (the plain law: Gamma as given)
+        w, e = (wrx, wry, wrz), (ex, ey, ez)
+        tx = tx + m.damping[0] * wrx + m.bias[0]
+        ty = ty + m.damping[1] * wry + m.bias[1]
+        tz = tz + m.damping[2] * wrz + m.bias[2]
+        h = m._w_filtered
+        if beta >= 1.0:
+            h = [wrx, wry, wrz, 1.0]
+        else:
+            for i in range(3):
+                h[i] += (w[i] - h[i]) * beta
+            h[3] += (1.0 - h[3]) * beta
+        if adapt:
+            from onboard.control.mrac import BIAS_GAMMA, DAMP_GAMMA
+            g = m.gamma
+            for i in range(3):
+                d = m.damping[i] + -(DAMP_GAMMA * g[i]) * h[i] * e[i] * dt
+                b = m.bias[i] + -(BIAS_GAMMA * g[i]) * h[3] * e[i] * dt
+                m.damping[i] = min(max(d, 0.0), m.damping_max[i])
+                m.bias[i] = min(max(b, -m.bias_max[i]), m.bias_max[i])
     if adapt:
         g = m.gamma
         step = [-g[c] * (ff[c] * ex + ff[n + c] * ey + ff[2 * n + c] * ez) * dt for c in range(n)]
@@ -478,15 +499,21 @@ def reference_mrac_update(m, des_x, des_y, des_z, p, q, r, dt, adapt=True):
     return tx, ty, tz
 
 
-@pytest.mark.parametrize("n_params,tau,modified", [(3, 0.05, False), (3, 0.0, False), (6, 0.05, False), (3, 0.05, True)])
-def test_mrac_update_is_bit_identical_to_the_general_loops(n_params, tau, modified):
+@pytest.mark.parametrize("n_params,tau,modified,damping", [
+    (3, 0.05, False, False), (3, 0.0, False, False), (6, 0.05, False, False), (3, 0.05, True, False),
+    (3, 0.05, False, True), (3, 0.0, False, True), (6, 0.05, False, True), (3, 0.05, True, True)])
+def test_mrac_update_is_bit_identical_to_the_general_loops(n_params, tau, modified, damping):
     import copy
 
     from onboard.control.modifications import make_modification
     from onboard.control.mrac import RateMRAC
 
     rnd = random.Random(11)
-    fast = RateMRAC(k_gain=(0.8, 1.0, 1.3), gamma=2.0, ref_tau=0.1, actuator_tau=tau, n_params=n_params)
+    fast = RateMRAC(k_gain=(0.8, 1.0, 1.3), gamma=2.0, ref_tau=0.1, actuator_tau=tau, n_params=n_params,
+                    damping=damping)
+    if damping:
+        fast.set_damping_bounds((0.05, 0.05, 0.02), 0.01)  # small enough that the clamp acts
+    moved_d = moved_b = False
     if modified:
         fast.modification = make_modification(2, sigma=0.3, gamma=2.0, n_params=n_params)
     ref = copy.deepcopy(fast)
@@ -497,6 +524,14 @@ def test_mrac_update_is_bit_identical_to_the_general_loops(n_params, tau, modifi
         out = fast.update(*des, *meas, 0.001, adapt)
         expected = reference_mrac_update(ref, *des, *meas, 0.001, adapt)
         assert out == expected and fast.estimate == ref.estimate and fast.model_rate == ref.model_rate, k
+        assert fast.damping == ref.damping and fast.bias == ref.bias, k
+        moved_d = moved_d or any(d != 0.0 for d in fast.damping)
+        moved_b = moved_b or any(b != 0.0 for b in fast.bias)
+        assert all(0.0 <= d <= hi for d, hi in zip(fast.damping, (0.05, 0.05, 0.02))), k
+    if damping:  # the columns learnt something
+        assert moved_d and moved_b
+    else:
+        assert fast.damping == [0.0] * 3 and fast.bias == [0.0] * 3
 
 
 def test_allocation_speeds_are_the_thrusts_through_sqrt_exactly():

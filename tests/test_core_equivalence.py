@@ -19,6 +19,7 @@ from tests.reference.core import ReferenceCore
 
 def _state(core):
     return (tuple(core.controls), tuple(core.rotor_cmd), tuple(core.mrac.estimate), tuple(core.mrac.error),
+            tuple(core.mrac.damping), tuple(core.mrac.bias),
             tuple(core.torque), core.thrust, tuple(core.rate_des), core.mass.mass, core.mass.rls.P,
             core.mass.learn_time, core.mass.drift, core.mass_learning, core.thrust_applied, core.saturated,
             tuple(core.motor_gain.model), tuple(core.motor_gain.gains), core.adapting, core.airborne,
@@ -34,6 +35,7 @@ def _pair(**kwargs):
 
 @pytest.mark.parametrize("params,test_stand,seconds", [
     ({}, False, 16.0),                    # take-off, calibration manoeuvre, hover: MRAC, mass RLS (general)
+    ({"ARC_DAMP": 0}, False, 8.0),        # the thesis's rotational model (no damping and bias columns)
     ({"MASS_MODE": 1, "ARC_MOD": 1}, False, 10.0),   # hover form of the mass estimator, a modification
     ({"ARC_CTRL": 2}, False, 10.0),       # composite adaptation (the wrench of the measured speeds)
     ({"ARC_CTRL": 0}, False, 6.0),        # the P baseline

@@ -50,6 +50,20 @@ def _truth_inertia(config, n_params: int):
     return inertia
 
 
+def damping_summary(config, damping, bias) -> dict:
+    """damping_estimate / bias_estimate (the last ARC_ACTUATOR's, None without one) and, for a
+    vehicle file with aerodynamics, damping_true: its rotors' rate damping linearised at hover."""
+    out = {"damping_estimate": damping, "bias_estimate": bias}
+    if config.aero_on:
+        from sim.aero import hover_damping
+
+        a, af = config.aero, config.airframe
+        out["damping_true"] = list(hover_damping(af.rotors, inflow_thrust=a.inflow_thrust, rotor_drag=a.rotor_drag,
+                                                 flapping=a.flapping, rotor_radius=a.rotor_radius, kn=af.kn,
+                                                 mass=config.mass, com=config.com))
+    return out
+
+
 def sim_command(scenario: Scenario, vehicle_path: str, port: int, truth_log: str, seed: int = 0):
     cmd = [sys.executable, "-m", "sim.cli", "--vehicle", str(vehicle_path), "--link", f"tcpin:127.0.0.1:{port}",
            "--rate", str(scenario.rate_hz), "--duration", str(scenario.duration), "--seed", str(seed),
@@ -85,6 +99,7 @@ class Telemetry:
         self.inertia_t, self.inertia = [], []
         self.rate_t, self.rate_errors, self.rate_rows = [], [], []
         self.mass_t, self.mass = [], []
+        self.damping = self.bias = None   # the last ARC_ACTUATOR's (per axis)
         self.statustext = []
         self.monitor_t, self.monitor_flags = [], []
         self.messages = 0
@@ -102,6 +117,8 @@ class Telemetry:
         elif kind == "ARC_MASS":
             self.mass_t.append(msg.time_boot_ms * 1e-3)
             self.mass.append((msg.mass, msg.variance, msg.flags))
+        elif kind == "ARC_ACTUATOR":
+            self.damping, self.bias = list(msg.damping), list(msg.bias)
         elif kind == "STATUSTEXT":
             self.statustext.append(msg.text)
         elif kind == "ARC_MONITOR":
@@ -209,6 +226,7 @@ def _run_one(name, vehicle, params, seed, duration, wall_timeout, keep_dir, same
     }
     estimates = [h[: len(truth)] for h in telemetry.inertia]
     summary.update(inertia_summary(truth, telemetry.inertia_t, estimates, telemetry.rate_errors))
+    summary.update(damping_summary(config, telemetry.damping, telemetry.bias))
     events = [e["time"] for e in scenario.payload]
     summary.update(mass_summary(telemetry.mass_t, telemetry.mass, truth_rows, events))
     if truth_rows and not scenario.test_stand:

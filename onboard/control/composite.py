@@ -33,6 +33,13 @@ is consistent (the same harness: within 0.1 % for any q_accel).  Recursively, pe
 (phi = Y_i, z = Z_i, y = tau_i):  u = P z,  s = lambda R + phi^T u,  theta += u (y - phi^T theta) / s,
 P = (P - u phi^T P / s) / lambda (``onboard.estimation.recursive_iv``).  ``estimator="rls"`` uses ordinary RLS (``onboard.estimation.rls``) instead.
 
+Damping and bias (``RateMRAC`` with ``damping``: tau = Y J_bar + D w + b).  The prediction-error
+side regresses tau_i - D_hat_i w_i - b_hat_i on Y_i, D_hat and b_hat the tracking-error law's
+current estimates: the inertia estimate is then not biased by the rotors' damping once D_hat has
+converged, at six products a regression.  D and b themselves are learnt by the tracking-error law
+only (no pull): the joint nine-parameter estimator would cost three times the per-step time of
+the three-parameter one.
+
 Composite law.  The thesis prints (eq. 5.73)
 
     J_hat' = Gamma_RLS (J_hat - theta) - Gamma F^T e,
@@ -270,6 +277,11 @@ class CompositeMRAC:
         self._count += 1
         if self._count % self.rls_every:
             return
+        mrac = self.mrac
+        if mrac._damp:
+            # the damping and bias columns: regress the torque less D_hat w + b_hat (module docstring)
+            d, b = mrac.damping, mrac.bias
+            tau = (tau[0] - d[0] * wx - b[0], tau[1] - d[1] * wy - b[1], tau[2] - d[2] * wz - b[2])
         n = self.n_params
         est = self.rls
         if n == 3 and self.estimator == "iv":

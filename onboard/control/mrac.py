@@ -49,6 +49,36 @@ Each column counts as at least REGRESSOR_FLOOR (Gamma_eff <= kappa / (n phi_0^2)
 read per unit of K (Gamma_c K_c / K_REF): both the slow pole Gamma |F|^2 / K and the limit scale
 with K.  c = 0 is the thesis's plain law, Gamma as given.
 
+Rate damping and torque bias (``damping`` True; docs/adaptation.md sec. 6).  Rotors damp the body
+rates (inflow change on the descending side, rotor drag, flapping: sim/aero.py), a torque that
+eq. 5.1 does not have, and a CoM off the rotors' centre or mismatched motors leave a constant
+torque.  The model is then
+
+    J w_dot + w x J w + D w + b = tau,        D = diag(D_x, D_y, D_z) >= 0 (Nm s/rad), b (Nm),
+
+linear in (J_bar, D, b), so the regressor gains six columns: D_i's is a rate in row i, b_i's is 1
+in row i.  Which rate: the law is tau = -K e + F J_hat + D_hat w_ref + b_hat with the reference
+rate w_ref, not the measured w.  Through the motors the damping term arrives as D_hat G w_ref =
+D_hat w_m, and with w = w_m + e the plant's damping is D w_m + D e, so
+
+    J e_dot = -K G e + F_f J_tilde + D_tilde w_m + b_tilde - D e        (pseudo-hedge as above)
+
+and -D e only adds damping to the error loop.  With D_hat w (measured) instead, the lag leaves
+D_hat (G w - w) ~ -D tau_m w_dot, which the law reads as inertia: J + D tau_m (measured on a
+known plant, tests/test_onboard_damping.py: +6 % for D tau_m / J = 6 %).  The adaptation is
+D_hat_i' = -Gamma_D,i (G w_ref,i) e_i, b_hat_i' = -Gamma_b,i (G 1) e_i: the same pseudo-hedge
+filter as F (G w_ref = w_m; G 1 the filter's step response, 1 once settled), a noise-free
+regressor.  V = 1/2 (e^T J e + sum theta_tilde^2 / Gamma) is again non-increasing.
+Gamma for the new columns, from axis i's Gamma_J,ii (the slow pole Gamma |phi|^2 / K is 1/s for
+every column, so Gamma_D = Gamma_J / T^2 and Gamma_b = Gamma_J / T^4 for a time scale T): T = 1 s,
+i.e. DAMP_GAMMA = 1 1/s^2 and BIAS_GAMMA = 1 1/s^4 times Gamma_J,ii (per unit of K when normalised,
+as the inertia columns).  They enter m^2 like the inertia columns (no floor: the inertia columns'
+floors already bound the step as Gamma grows).  Projection onto the box 0 <= D_i <= D_max,i,
+|b_i| <= b_max,i (``set_damping_bounds``): with a diagonal Gamma the projection onto a box is the
+clamp, which never moves the estimate away from a true parameter inside it.  ``modification``
+acts on the inertia only; D and b have only their box.  With ``damping`` False the law is exactly
+the one above (the same operations), D = b = 0.
+
 Pure: plain floats in the per-step method, no clock, no I/O.  Modifications of the adaptation law
 (dead-zone, sigma, e-modification, projection: thesis sec. 4.4.2) plug in through ``modification``.
 """
@@ -65,6 +95,10 @@ from onboard.control.reference_model import FirstOrderReference
 REGRESSOR_FLOOR = 1.0
 # The normalised law reads Gamma per unit of K (Nm/(rad/s)): at K = K_REF it is the thesis's Gamma.
 K_REF = 1.0
+# Gamma of the damping and bias columns relative to axis i's inertia column (1/s^2 and 1/s^4,
+# i.e. the time scale T = 1 s of the module docstring).
+DAMP_GAMMA = 1.0
+BIAS_GAMMA = 1.0
 
 
 class RateMRAC:
@@ -83,6 +117,7 @@ class RateMRAC:
         inertia0=None,
         n_params: int = 3,
         norm_margin: float = 0.0,
+        damping: bool = False,
     ) -> None:
         if n_params not in (3, 6):
             raise ValueError(f"n_params must be 3 or 6, got {n_params}")
@@ -95,6 +130,11 @@ class RateMRAC:
         self.set_norm_margin(norm_margin)
         self.norm_scale = 1.0  # 1 / m^2 of the last adapting step
         self.estimate = [0.0] * n_params
+        self.damping = [0.0, 0.0, 0.0]      # D_hat (Nm s/rad) per body axis
+        self.bias = [0.0, 0.0, 0.0]         # b_hat (Nm) per body axis
+        self.damping_max = [math.inf] * 3   # the box of the projection: 0 <= D <= damping_max
+        self.bias_max = [math.inf] * 3      # |b| <= bias_max
+        self.set_damping(damping)
         if inertia0 is not None:
             self.set_estimate(inertia0)
         self.modification = None  # callable(estimate, step, ex, ey, ez, dt) -> new estimate, see onboard/control/modifications.py
@@ -122,6 +162,32 @@ class RateMRAC:
         self.norm_margin = float(margin)
         self._act_dt = -1.0
 
+    def set_damping(self, enabled: bool) -> None:
+        """Learn and use the rate damping D and torque bias b (module docstring); off: D = b = 0."""
+        self.damp_enabled = bool(enabled)
+        if not self.damp_enabled:
+            self.damping = [0.0, 0.0, 0.0]
+            self.bias = [0.0, 0.0, 0.0]
+        self._act_dt = -1.0
+
+    def set_damping_bounds(self, damping_max, bias_max) -> None:
+        """The projection's box per axis: 0 <= D_i <= damping_max_i (Nm s/rad), |b_i| <= bias_max_i (Nm)."""
+        dm, bm = _triple(damping_max, "damping_max"), _triple(bias_max, "bias_max")
+        for value in dm + bm:
+            if not value >= 0.0:
+                raise ValueError(f"damping and bias bounds must be >= 0, got {value}")
+        self.damping_max, self.bias_max = dm, bm
+        self.set_damping_estimate(self.damping, self.bias)
+
+    def set_damping_estimate(self, damping, bias) -> None:
+        """Set D_hat and b_hat (3 finite values each), clamped into the projection's box."""
+        d, b = _triple(damping, "damping"), _triple(bias, "bias")
+        if not all(math.isfinite(v) for v in d + b):
+            raise ValueError(f"damping and bias need finite values, got {d}, {b}")
+        dm, bm = self.damping_max, self.bias_max
+        self.damping = [min(max(d[i], 0.0), dm[i]) for i in range(3)]
+        self.bias = [min(max(b[i], -bm[i]), bm[i]) for i in range(3)]
+
     def _discretise(self, dt: float) -> None:
         """Coefficients that depend on dt, tau_m and K only: the actuator model's pole and kappa's terms."""
         self._act_dt = dt
@@ -138,6 +204,10 @@ class RateMRAC:
             g = [g[c] * (k[c] if c < 3 else k_min) / K_REF for c in range(self.n_params)]
         self._gamma_law = g
         self._gamma_floor = REGRESSOR_FLOOR * REGRESSOR_FLOOR * sum(g)
+        # the damping and bias columns' Gamma from axis i's inertia column (already per unit of K)
+        self._damp = self.damp_enabled
+        self._gamma_damp = [DAMP_GAMMA * g[i] for i in range(3)]
+        self._gamma_bias = [BIAS_GAMMA * g[i] for i in range(3)]
 
     def rate_bound(self, estimate=None) -> float:
         """kappa (1/s^2 times kg m^2 ... in Nm/(rad/s)/s): the bound on Gamma_eff |F|^2, inf if not normalised."""
@@ -172,6 +242,7 @@ class RateMRAC:
         self.error = [0.0, 0.0, 0.0]        # e = w - w_m
         self.torque = [0.0, 0.0, 0.0]
         self._f_filtered = [0.0] * (3 * self.n_params)
+        self._w_filtered = [0.0, 0.0, 0.0, 0.0]  # G w_ref (the damping columns) and G 1 (the bias columns)
 
     # ----------------------------------------------------------------- the law
     def update(self, des_x, des_y, des_z, p, q, r, dt, adapt=True):
@@ -228,6 +299,20 @@ class RateMRAC:
         tx = -k[0] * ex + ax * j0 + f1 * j1 + f2 * j2
         ty = -k[1] * ey + f3 * j0 + ay * j1 + f5 * j2
         tz = -k[2] * ez + f6 * j0 + f7 * j1 + az * j2
+        damp = self._damp
+        if damp:
+            # the damping and bias columns: D_hat w_ref + b_hat, filtered regressor G w_ref, G 1
+            d, b, wf = self.damping, self.bias, self._w_filtered
+            tx = tx + d[0] * wrx + b[0]
+            ty = ty + d[1] * wry + b[1]
+            tz = tz + d[2] * wrz + b[2]
+            if beta >= 1.0:
+                h0, h1, h2, h3 = wrx, wry, wrz, 1.0
+            else:
+                h0 = wf[0] = wf[0] + (wrx - wf[0]) * beta
+                h1 = wf[1] = wf[1] + (wry - wf[1]) * beta
+                h2 = wf[2] = wf[2] + (wrz - wf[2]) * beta
+                h3 = wf[3] = wf[3] + (1.0 - wf[3]) * beta
         tau = self.torque
         tau[0], tau[1], tau[2] = tx, ty, tz
 
@@ -237,6 +322,14 @@ class RateMRAC:
             s0 = -g[0] * (g0 * ex + g3 * ey + g6 * ez) * dt
             s1 = -g[1] * (g1 * ex + g4 * ey + g7 * ez) * dt
             s2 = -g[2] * (g2 * ex + g5 * ey + g8 * ez) * dt
+            if damp:
+                gd, gb = self._gamma_damp, self._gamma_bias
+                u0 = -gd[0] * h0 * ex * dt
+                u1 = -gd[1] * h1 * ey * dt
+                u2 = -gd[2] * h2 * ez * dt
+                v0 = -gb[0] * h3 * ex * dt
+                v1 = -gb[1] * h3 * ey * dt
+                v2 = -gb[2] * h3 * ez * dt
             kap = self._kappa_lag
             if kap > 0.0:
                 # Normalised gradient: Gamma_eff |F_f|^2 < kappa (module docstring).
@@ -247,11 +340,36 @@ class RateMRAC:
                     kap = self._kappa_damp / jm
                 n2 = (g[0] * (g0 * g0 + g3 * g3 + g6 * g6) + g[1] * (g1 * g1 + g4 * g4 + g7 * g7)
                       + g[2] * (g2 * g2 + g5 * g5 + g8 * g8) + self._gamma_floor)
+                if damp:
+                    n2 = n2 + (gd[0] * h0 * h0 + gd[1] * h1 * h1 + gd[2] * h2 * h2
+                               + (gb[0] + gb[1] + gb[2]) * h3 * h3)
                 m = kap / (kap + n2)
                 self.norm_scale = m
                 s0 *= m
                 s1 *= m
                 s2 *= m
+                if damp:
+                    u0 *= m
+                    u1 *= m
+                    u2 *= m
+                    v0 *= m
+                    v1 *= m
+                    v2 *= m
+            if damp:
+                # projection onto the box 0 <= D <= D_max, |b| <= b_max: the clamp (diagonal Gamma)
+                dm, bm = self.damping_max, self.bias_max
+                x = d[0] + u0
+                d[0] = 0.0 if x < 0.0 else dm[0] if x > dm[0] else x
+                x = d[1] + u1
+                d[1] = 0.0 if x < 0.0 else dm[1] if x > dm[1] else x
+                x = d[2] + u2
+                d[2] = 0.0 if x < 0.0 else dm[2] if x > dm[2] else x
+                x = b[0] + v0
+                b[0] = -bm[0] if x < -bm[0] else bm[0] if x > bm[0] else x
+                x = b[1] + v1
+                b[1] = -bm[1] if x < -bm[1] else bm[1] if x > bm[1] else x
+                x = b[2] + v2
+                b[2] = -bm[2] if x < -bm[2] else bm[2] if x > bm[2] else x
             if self.modification is None:
                 j[0] = j0 + s0
                 j[1] = j1 + s1
@@ -308,6 +426,21 @@ class RateMRAC:
             tx += f[c] * jc
             ty += f[n + c] * jc
             tz += f[2 * n + c] * jc
+        damp = self._damp
+        if damp:
+            # the damping and bias columns (module docstring): D_hat w_ref + b_hat, regressor G w_ref, G 1
+            d, b, wf = self.damping, self.bias, self._w_filtered
+            w = (wrx, wry, wrz)
+            tx = tx + d[0] * wrx + b[0]
+            ty = ty + d[1] * wry + b[1]
+            tz = tz + d[2] * wrz + b[2]
+            if beta >= 1.0:
+                h = [wrx, wry, wrz, 1.0]
+            else:
+                for i in range(3):
+                    wf[i] += (w[i] - wf[i]) * beta
+                wf[3] += (1.0 - wf[3]) * beta
+                h = wf
         self.torque[0], self.torque[1], self.torque[2] = tx, ty, tz
 
         # Adaptation law eq. 5.20 on the filtered regressor, forward Euler.
@@ -317,13 +450,28 @@ class RateMRAC:
                 -g[c] * (ff[c] * ex + ff[n + c] * ey + ff[2 * n + c] * ez) * dt
                 for c in range(n)
             ]
+            if damp:
+                e = (ex, ey, ez)
+                gd, gb = self._gamma_damp, self._gamma_bias
+                d_step = [-gd[i] * h[i] * e[i] * dt for i in range(3)]
+                b_step = [-gb[i] * h[3] * e[i] * dt for i in range(3)]
             if self._kappa_lag > 0.0:
                 kap = self.rate_bound(j)
                 n2 = self._gamma_floor + sum(
                     g[c] * (ff[c] * ff[c] + ff[n + c] * ff[n + c] + ff[2 * n + c] * ff[2 * n + c]) for c in range(n))
+                if damp:
+                    n2 += sum(gd[i] * h[i] * h[i] + gb[i] * h[3] * h[3] for i in range(3))
                 m = kap / (kap + n2)
                 self.norm_scale = m
                 step = [x * m for x in step]
+                if damp:
+                    d_step = [x * m for x in d_step]
+                    b_step = [x * m for x in b_step]
+            if damp:
+                # projection onto the box 0 <= D <= D_max, |b| <= b_max: the clamp (diagonal Gamma)
+                for i in range(3):
+                    d[i] = min(max(d[i] + d_step[i], 0.0), self.damping_max[i])
+                    b[i] = min(max(b[i] + b_step[i], -self.bias_max[i]), self.bias_max[i])
             if self.modification is None:
                 for c in range(n):
                     j[c] += step[c]

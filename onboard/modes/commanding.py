@@ -60,6 +60,7 @@ class Commanding:
         if mask & 1:
             init = [p["ARC_JXX_INIT"], p["ARC_JYY_INIT"], p["ARC_JZZ_INIT"]] + [0.0] * (self.mrac.n_params - 3)
             self.rate_ctrl.set_estimate(init)
+            self.mrac.set_damping_estimate((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
             self.drift.release()
             self.excitation.reset()
         if mask & 2:

@@ -231,6 +231,15 @@ def check_state(data: dict, table, n_rotors: int) -> tuple[dict, list[str]]:
             clean["inertia"] = [float(v) for v in inertia]
         else:
             problems.append("saved inertia is not 3 or 6 finite numbers: dropped")
+    for key in ("damping", "bias"):
+        value = data.get(key)
+        if value is None:
+            continue
+        if isinstance(value, list) and len(value) == 3 and all(_finite_number(v) for v in value) and (
+                key == "bias" or all(v >= 0.0 for v in value)):
+            clean[key] = [float(v) for v in value]
+        else:
+            problems.append(f"saved {key} is not 3 finite numbers{' >= 0' if key == 'damping' else ''}: dropped")
     for key in ("mass", "mass_variance"):
         value = data.get(key)
         if value is None:
@@ -247,7 +256,8 @@ def check_state(data: dict, table, n_rotors: int) -> tuple[dict, list[str]]:
         else:
             problems.append(f"saved motor gains are not {n_rotors} numbers within [{lo}, {hi}]: dropped")
     for key, value in data.items():
-        if key not in clean and key not in ("params", "inertia", "mass", "mass_variance", "motor_gains"):
+        if key not in clean and key not in ("params", "inertia", "damping", "bias", "mass", "mass_variance",
+                                            "motor_gains"):
             clean[key] = value  # other keys (a newer core's) pass through untouched
     return clean, problems
 
@@ -256,6 +266,8 @@ def learned_state(core) -> dict:
     """What persists of the core: its learned estimates (the node adds the parameters)."""
     return {
         "inertia": list(core.mrac.estimate),
+        "damping": list(core.mrac.damping),   # D (Nm s/rad) and b (Nm) of the rotational model
+        "bias": list(core.mrac.bias),
         "mass": core.mass.mass if core.mass_learned else None,
         "mass_variance": core.mass.variance if core.mass_learned else None,
         "motor_gains": list(core.motor_gain.gains),
@@ -270,6 +282,13 @@ def apply_learned(core, state: dict) -> list[str]:
     first sample nor trusted more than one fresh second of data).
     """
     done = []
+    damping, bias = state.get("damping"), state.get("bias")
+    mrac = core.mrac
+    if damping and bias and mrac.damp_enabled and state.get("inertia"):
+        # with the inertia they were learnt with (OnboardCore restored it, or ARC_J*_INIT overrode both)
+        if list(mrac.estimate[:3]) == [float(v) for v in state["inertia"][:3]]:
+            mrac.set_damping_estimate(damping, bias)
+            done.append("damping and bias")
     gains = state.get("motor_gains")
     mg = core.motor_gain
     if gains and len(gains) == mg.n_motors:

@@ -20,6 +20,7 @@ STREAMS_FAST = {
     "SYS_STATUS": StreamSpec(mavlink.MAVLINK_MSG_ID_SYS_STATUS, 0.5),
     "ATTITUDE": StreamSpec(mavlink.MAVLINK_MSG_ID_ATTITUDE, 0.1),
     "ARC_INERTIA": StreamSpec(mavlink.MAVLINK_MSG_ID_ARC_INERTIA, 0.1),
+    "ARC_ACTUATOR": StreamSpec(mavlink.MAVLINK_MSG_ID_ARC_ACTUATOR, 0.1),
     "ARC_MASS": StreamSpec(mavlink.MAVLINK_MSG_ID_ARC_MASS, 0.1),
     "ARC_RATE_LOOP": StreamSpec(mavlink.MAVLINK_MSG_ID_ARC_RATE_LOOP, 0.04),
     "ARC_MONITOR": StreamSpec(mavlink.MAVLINK_MSG_ID_ARC_MONITOR, 0.5),
@@ -30,6 +31,7 @@ STREAMS_SERIAL = {
     "SYS_STATUS": StreamSpec(mavlink.MAVLINK_MSG_ID_SYS_STATUS, 1.0),
     "ATTITUDE": StreamSpec(mavlink.MAVLINK_MSG_ID_ATTITUDE, 0.2),
     "ARC_INERTIA": StreamSpec(mavlink.MAVLINK_MSG_ID_ARC_INERTIA, 0.25),
+    "ARC_ACTUATOR": StreamSpec(mavlink.MAVLINK_MSG_ID_ARC_ACTUATOR, 0.25),
     "ARC_MASS": StreamSpec(mavlink.MAVLINK_MSG_ID_ARC_MASS, 0.5),
     "ARC_RATE_LOOP": StreamSpec(mavlink.MAVLINK_MSG_ID_ARC_RATE_LOOP, 0.1),
     "ARC_MONITOR": StreamSpec(mavlink.MAVLINK_MSG_ID_ARC_MONITOR, 1.0),
@@ -76,6 +78,8 @@ def messages(core, name: str, mav, t: float | None = None) -> list:
                                        0x7 if core.adapting else 0, int(core.params["ARC_CTRL"]),
                                        int(core.params["ARC_MOD"]), core.mrac.n_params,
                                        core.inertia_flags(), exc.physical_mask(est))]
+    if name == "ARC_ACTUATOR":
+        return [actuator_message(core, mav, t_ms)]
     if name == "ARC_MASS":
         m = core.mass
         flags = ((1 if core.mass_learning else 0) | (0 if core.mass_plausible or not core.mass_learned else 2)
@@ -101,6 +105,15 @@ def messages(core, name: str, mav, t: float | None = None) -> list:
             out.append(mav.named_value_float_encode(t_ms, b"ARC_MASS", float(core.mass.mass)))
         return out
     return []  # BATTERY_STATUS and anything else: not ours to send
+
+
+def actuator_message(core, mav, t_ms: int):
+    """ARC_ACTUATOR: the learnt damping D and bias b (0 while ARC_DAMP is off) and the motor time
+    constant the law uses now (nothing identified: estimate and its deviation NaN, source parameter)."""
+    mrac = core.mrac
+    return mav.arc_actuator_encode(t_ms, [_finite(x) for x in mrac.damping], [_finite(x) for x in mrac.bias],
+                                   float(mrac.actuator_tau), math.nan, math.nan,
+                                   mavlink.ARC_MOTOR_TAU_SOURCE_PARAMETER, 0)
 
 
 def torque_bound_check(core) -> tuple[float, float]:
