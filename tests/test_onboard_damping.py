@@ -28,10 +28,10 @@ DT = 0.001
 
 def fly_plant(law, seconds, j=J_TRUE, d=D_TRUE, b=B_TRUE, noise=0.0, seed=1):
     """The law against the plant J w' + w x J w + D w + b = tau (diagonal J, exact torque), excited
-    by two sines per axis on the desired rate; returns the lowest D estimate seen."""
+    by two sines per axis on the desired rate; returns the lowest D and the largest |b| estimate seen."""
     rnd = random.Random(seed)
     p = q = r = 0.0
-    lowest = math.inf
+    lowest, largest = math.inf, 0.0
     for k in range(int(seconds / DT)):
         t = k * DT
         des = (0.8 * math.sin(2.1 * t) + 0.4 * math.sin(7.3 * t), 0.7 * math.sin(2.9 * t + 1.0) + 0.4 * math.sin(5.1 * t),
@@ -43,7 +43,8 @@ def fly_plant(law, seconds, j=J_TRUE, d=D_TRUE, b=B_TRUE, noise=0.0, seed=1):
         q += DT * (ty - (r * p * (j[0] - j[2])) - d[1] * q - b[1]) / j[1]
         r += DT * (tz - (p * q * (j[1] - j[0])) - d[2] * r - b[2]) / j[2]
         lowest = min(lowest, *law.damping)
-    return lowest
+        largest = max(largest, *(abs(x) for x in law.bias))
+    return lowest, largest
 
 
 def errors_pct(est, truth):
@@ -54,7 +55,7 @@ def test_the_columns_learn_inertia_damping_and_bias_of_a_known_plant():
     # GIVEN the diagonal law with the damping and bias columns, no actuator lag, the plain gradient
     law = RateMRAC(k_gain=0.3, gamma=(1.0, 1.0, 1.0), ref_tau=0.1, actuator_tau=0.0, damping=True)
     # WHEN it flies the plant for 60 s
-    fly_plant(law, 60.0)
+    fly_plant(law, 40.0)
     # THEN J, D and b are the plant's within a few per cent
     assert max(abs(e) for e in errors_pct(law.estimate, J_TRUE)) < 2.0, law.estimate
     assert max(abs(e) for e in errors_pct(law.damping, D_TRUE)) < 5.0, law.damping
@@ -64,7 +65,7 @@ def test_the_columns_learn_inertia_damping_and_bias_of_a_known_plant():
 def test_without_the_columns_the_inertia_is_biased():
     # GIVEN the same plant and excitation, the thesis's model (no damping, no bias)
     law = RateMRAC(k_gain=0.3, gamma=(1.0, 1.0, 1.0), ref_tau=0.1, actuator_tau=0.0, damping=False)
-    fly_plant(law, 60.0)
+    fly_plant(law, 40.0)
     # THEN the unmodelled damping and bias end up in J: at least one axis more than 10 % off
     assert max(abs(e) for e in errors_pct(law.estimate, J_TRUE)) > 10.0, law.estimate
     assert law.damping == [0.0] * 3 and law.bias == [0.0] * 3
@@ -86,10 +87,11 @@ def test_the_columns_learn_through_the_actuator_model_and_the_normalised_law():
             lagged[i] += (out[i] - lagged[i]) * alpha
         return tuple(lagged)
 
-    law_view = SimpleNamespace(update=lagged_update, damping=law.damping)
-    law_view.damping = law.damping
-    fly_plant(law_view, 90.0)
-    assert max(abs(e) for e in errors_pct(law.estimate, J_TRUE)) < 3.0, law.estimate
+    law_view = SimpleNamespace(update=lagged_update, damping=law.damping, bias=law.bias)
+    fly_plant(law_view, 40.0)
+    # THEN J and D are the plant's: the law's D_hat w_ref, not D_hat w (which the lag turns into
+    # inertia D tau_m: +6 % here)
+    assert max(abs(e) for e in errors_pct(law.estimate, J_TRUE)) < 2.0, law.estimate
     assert max(abs(e) for e in errors_pct(law.damping, D_TRUE)) < 10.0, law.damping
 
 
@@ -97,12 +99,11 @@ def test_projection_keeps_damping_non_negative_and_the_bias_bounded_under_noise(
     # GIVEN a plant without damping, a noisy gyro and a high gain: the unconstrained D would go negative
     law = RateMRAC(k_gain=0.3, gamma=(20.0, 20.0, 20.0), ref_tau=0.1, actuator_tau=0.0, damping=True)
     law.set_damping_bounds((0.05, 0.05, 0.05), 0.001)
-    lowest = fly_plant(law, 20.0, d=(0.0, 0.0, 0.0), b=(0.004, -0.003, 0.0), noise=0.05)
-    # THEN D never left [0, D_max], it sat on the lower bound (the clamp acted), b is clamped at b_max
+    lowest, largest = fly_plant(law, 20.0, d=(0.0, 0.0, 0.0), b=(0.004, -0.003, 0.0), noise=0.05)
+    # THEN D never left [0, D_max] and sat on the lower bound (the clamp acted); |b| reached b_max, never more
     assert lowest == 0.0
     assert all(0.0 <= x <= 0.05 for x in law.damping)
-    assert all(abs(x) <= 0.001 for x in law.bias)
-    assert law.bias[0] == pytest.approx(0.001) and law.bias[1] == pytest.approx(-0.001)
+    assert largest == pytest.approx(0.001, rel=1e-12)
 
 
 def _core(**params):

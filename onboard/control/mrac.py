@@ -70,9 +70,9 @@ D_hat_i' = -Gamma_D,i (G w_ref,i) e_i, b_hat_i' = -Gamma_b,i (G 1) e_i: the same
 filter as F (G w_ref = w_m; G 1 the filter's step response, 1 once settled), a noise-free
 regressor.  V = 1/2 (e^T J e + sum theta_tilde^2 / Gamma) is again non-increasing.
 Gamma for the new columns, from axis i's Gamma_J,ii (the slow pole Gamma |phi|^2 / K is 1/s for
-every column, so Gamma_D = Gamma_J / T^2 and Gamma_b = Gamma_J / T^4 for a time scale T): T = 1 s,
-i.e. DAMP_GAMMA = 1 1/s^2 and BIAS_GAMMA = 1 1/s^4 times Gamma_J,ii (per unit of K when normalised,
-as the inertia columns).  They enter m^2 like the inertia columns (no floor: the inertia columns'
+every column, so Gamma_D = Gamma_J / T^2 and Gamma_b = Gamma_J / T^4 for a time scale T):
+DAMP_GAMMA = 1 1/s^2 and BIAS_GAMMA = 0.1 1/s^4 times Gamma_J,ii (T = 1 s and 1.8 s; per unit of
+K when normalised, as the inertia columns).  They enter m^2 like the inertia columns (no floor: the inertia columns'
 floors already bound the step as Gamma grows).  Projection onto the box 0 <= D_i <= D_max,i,
 |b_i| <= b_max,i (``set_damping_bounds``): with a diagonal Gamma the projection onto a box is the
 clamp, which never moves the estimate away from a true parameter inside it.  ``modification``
@@ -95,10 +95,12 @@ from onboard.control.reference_model import FirstOrderReference
 REGRESSOR_FLOOR = 1.0
 # The normalised law reads Gamma per unit of K (Nm/(rad/s)): at K = K_REF it is the thesis's Gamma.
 K_REF = 1.0
-# Gamma of the damping and bias columns relative to axis i's inertia column (1/s^2 and 1/s^4,
-# i.e. the time scale T = 1 s of the module docstring).
+# Gamma of the damping and bias columns relative to axis i's inertia column (1/s^2 and 1/s^4: the
+# time scale T of the module docstring, 1 s for D, 1.8 s for b).  The bias column's regressor is 1
+# at every sample, so its Gamma adds to m^2 all the time: at 1 it doubled the inertia columns'
+# floor and slowed J (short in-flight manoeuvre: Jzz -2.2 % against -1.2 % at 0.1).
 DAMP_GAMMA = 1.0
-BIAS_GAMMA = 1.0
+BIAS_GAMMA = 0.1
 
 
 class RateMRAC:
