@@ -479,8 +479,8 @@ def reference_mrac_update(m, des_x, des_y, des_z, p, q, r, dt, adapt=True):
             from onboard.control.mrac import BIAS_GAMMA, DAMP_GAMMA
             g = m.gamma
             for i in range(3):
-                d = m.damping[i] + -(DAMP_GAMMA * g[i]) * h[i] * e[i] * dt
-                b = m.bias[i] + -(BIAS_GAMMA * g[i]) * h[3] * e[i] * dt
+                d = m.damping[i] + -(DAMP_GAMMA * g[i]) * dt * h[i] * e[i]
+                b = m.bias[i] + -(BIAS_GAMMA * g[i]) * dt * h[3] * e[i]
                 m.damping[i] = min(max(d, 0.0), m.damping_max[i])
                 m.bias[i] = min(max(b, -m.bias_max[i]), m.bias_max[i])
     if adapt:

@@ -210,6 +210,8 @@ class RateMRAC:
         self._damp = self.damp_enabled
         self._gamma_damp = [DAMP_GAMMA * g[i] for i in range(3)]
         self._gamma_bias = [BIAS_GAMMA * g[i] for i in range(3)]
+        # -Gamma dt of the six columns, the per-step factors of their Euler step
+        self._damp_step = tuple(-x * dt for x in self._gamma_damp + self._gamma_bias)
 
     def rate_bound(self, estimate=None) -> float:
         """kappa (1/s^2 times kg m^2 ... in Nm/(rad/s)/s): the bound on Gamma_eff |F|^2, inf if not normalised."""
@@ -325,13 +327,13 @@ class RateMRAC:
             s1 = -g[1] * (g1 * ex + g4 * ey + g7 * ez) * dt
             s2 = -g[2] * (g2 * ex + g5 * ey + g8 * ez) * dt
             if damp:
-                gd, gb = self._gamma_damp, self._gamma_bias
-                u0 = -gd[0] * h0 * ex * dt
-                u1 = -gd[1] * h1 * ey * dt
-                u2 = -gd[2] * h2 * ez * dt
-                v0 = -gb[0] * h3 * ex * dt
-                v1 = -gb[1] * h3 * ey * dt
-                v2 = -gb[2] * h3 * ez * dt
+                c0, c1, c2, c3, c4, c5 = self._damp_step
+                u0 = c0 * h0 * ex
+                u1 = c1 * h1 * ey
+                u2 = c2 * h2 * ez
+                v0 = c3 * h3 * ex
+                v1 = c4 * h3 * ey
+                v2 = c5 * h3 * ez
             kap = self._kappa_lag
             if kap > 0.0:
                 # Normalised gradient: Gamma_eff |F_f|^2 < kappa (module docstring).
@@ -343,6 +345,7 @@ class RateMRAC:
                 n2 = (g[0] * (g0 * g0 + g3 * g3 + g6 * g6) + g[1] * (g1 * g1 + g4 * g4 + g7 * g7)
                       + g[2] * (g2 * g2 + g5 * g5 + g8 * g8) + self._gamma_floor)
                 if damp:
+                    gd, gb = self._gamma_damp, self._gamma_bias
                     n2 = n2 + (gd[0] * h0 * h0 + gd[1] * h1 * h1 + gd[2] * h2 * h2
                                + (gb[0] + gb[1] + gb[2]) * h3 * h3)
                 m = kap / (kap + n2)
@@ -454,9 +457,9 @@ class RateMRAC:
             ]
             if damp:
                 e = (ex, ey, ez)
-                gd, gb = self._gamma_damp, self._gamma_bias
-                d_step = [-gd[i] * h[i] * e[i] * dt for i in range(3)]
-                b_step = [-gb[i] * h[3] * e[i] * dt for i in range(3)]
+                gd, gb, cs = self._gamma_damp, self._gamma_bias, self._damp_step
+                d_step = [cs[i] * h[i] * e[i] for i in range(3)]
+                b_step = [cs[3 + i] * h[3] * e[i] for i in range(3)]
             if self._kappa_lag > 0.0:
                 kap = self.rate_bound(j)
                 n2 = self._gamma_floor + sum(
