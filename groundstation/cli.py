@@ -19,7 +19,9 @@ frozen), inertia_state [3] (per axis "converged"; "learning": adapting, not yet 
 "stopped": adaptation off by the user; null: not adapting), inertia_flags (the ARC_INERTIA flags
 set: frozen_by_monitor, implausible, zero, stopped_by_user), mass_estimate, mass_variance,
 kn_estimate, motor_tau (s, the rate law's actuator model), motor_tau_source ("parameter", "ESC",
-"rates"), motor_tau_identified (the latest fit identified it), cpu_load_pct, battery_voltage_v/_current_a/_remaining_pct, armed, mode, controller,
+"rates"), motor_tau_identified (the latest fit identified it), damping_estimate [3] (the learnt rate
+damping D, Nm s/rad, per axis) and bias_estimate [3] (torque bias b, Nm; both null before any
+ARC_ACTUATOR), cpu_load_pct, battery_voltage_v/_current_a/_remaining_pct, armed, mode, controller,
 adapting, warnings, sysid, link {packet_loss_pct, msgs_per_s, bytes_per_s, heartbeat_age_s, received,
 lost}, t. Unknown values are null (inertia_state and inertia_flags before any ARC_INERTIA).
 

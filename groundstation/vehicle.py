@@ -140,12 +140,14 @@ class VehicleState:
         self.modification: int | None = None
         self.param_count_inertia = 3
         self.inertia_history = Series(6, history)  # Jxx, Jyy, Jzz, Jyz, Jxz, Jxy
-        # ARC_ACTUATOR (the motor time constant; damping and bias are not kept here yet)
+        # ARC_ACTUATOR: the motor time constant, the learnt damping D (Nm s/rad) and bias b (Nm) per axis
         self.motor_tau: float | None = None            # s, what the rate law's actuator model uses
         self.motor_tau_estimate: float | None = None   # s, latest identified; None while none
         self.motor_tau_rel_std: float | None = None
         self.motor_tau_source: int | None = None       # ARC_MOTOR_TAU_SOURCE
         self.motor_tau_identified = False
+        self.damping: tuple[float, float, float] | None = None
+        self.bias: tuple[float, float, float] | None = None
         # ARC_MASS
         self.mass: float | None = None
         self.mass_variance: float | None = None
@@ -374,6 +376,10 @@ class VehicleState:
         self.motor_tau_rel_std = _finite(msg.motor_tau_rel_std)
         self.motor_tau_source = msg.motor_tau_source
         self.motor_tau_identified = bool(msg.motor_tau_identified)
+        d = tuple(float(v) for v in msg.damping)
+        b = tuple(float(v) for v in msg.bias)
+        if all(math.isfinite(v) for v in d + b):
+            self.damping, self.bias = d, b  # type: ignore[assignment]
 
     @property
     def motor_tau_source_name(self) -> str | None:

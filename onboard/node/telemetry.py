@@ -110,13 +110,14 @@ def messages(core, name: str, mav, t: float | None = None) -> list:
 
 
 def actuator_message(core, mav, t_ms: int):
-    """ARC_ACTUATOR: the motor time constant the law uses, the latest identified one (NaN while
-    none), where the law's comes from; damping and bias are zero here (not estimated)."""
+    """ARC_ACTUATOR: the learnt damping D and bias b (0 while ARC_DAMP is off), the motor time
+    constant the law uses, the latest identified one (NaN while none) and where the law's comes from."""
+    mrac = core.mrac
     learner = core.motor_tau_learner
     est = learner.estimate
     known = math.isfinite(est)
-    return mav.arc_actuator_encode(t_ms, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], float(core.motor_tau),
-                                   est if known else math.nan,
+    return mav.arc_actuator_encode(t_ms, [_finite(x) for x in mrac.damping], [_finite(x) for x in mrac.bias],
+                                   float(core.motor_tau), est if known else math.nan,
                                    learner.rel_std if known and math.isfinite(learner.rel_std) else math.nan,
                                    core.motor_tau_source, 1 if learner.identified else 0)
 
