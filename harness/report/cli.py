@@ -1,6 +1,7 @@
 """arc-report: the thesis's figures and a summary table, from scenarios or recorded flights.
 
     arc-report [SCENARIO|FIGURE ...] [--tlog FILE ...] --out DIR [--duration S] [--seed N] [--keep DIR]
+    arc-report fleet --out DIR (--from FILE | --count N --seed S)   (the random fleet, docs/fleet.md)
 
 SCENARIO is a scenario name (case1, case3, hover, bursting, composite, mass-hover, payload, ...)
 and selects every figure drawn from it; FIGURE is a thesis figure number (5.3, fig5.14).  With
@@ -36,6 +37,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["fleet"]:
+        from harness.report.fleet import main as fleet_main
+        return fleet_main(argv[1:])
     args = build_parser().parse_args(argv)
     from harness.report import catalogue as C
     from harness.report.build import SelectionError, available_scenarios, build_report

@@ -1,6 +1,7 @@
 """arc-scenario: run a named scenario (sim + onboard, two processes, lockstep) and print its figures.
 
     arc-scenario NAME [--vehicle FILE] [--param NAME=VALUE ...] [--seed N] [--duration S] [--json]
+    arc-scenario fleet --count N --seed S [--jobs J] [--json]     (random vehicles, docs/fleet.md)
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ def parse_param(text: str):
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="arc-scenario", description=__doc__.splitlines()[0])
-    ap.add_argument("name", choices=sorted(SCENARIOS), help="scenario")
+    ap.add_argument("name", choices=sorted(SCENARIOS), help="scenario (or: fleet --count N --seed S, see docs/fleet.md)")
     ap.add_argument("--vehicle", default=None, help="vehicle TOML file or shipped name")
     ap.add_argument("--param", action="append", type=parse_param, default=[], metavar="NAME=VALUE",
                     help="set an onboard parameter (repeatable)")
@@ -41,6 +42,10 @@ def _fmt(values, unit="", digits=3):
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["fleet"]:
+        from harness.fleet.cli import main as fleet_main
+        return fleet_main(argv[1:])
     args = build_parser().parse_args(argv)
     from protocol.params import PARAMS  # the parameter table is shared through protocol/
     known = {p.name for p in PARAMS}
