@@ -106,3 +106,20 @@ def test_fleet_report_writes_a_figure_per_quantity_and_a_row_per_vehicle(tmp_pat
     assert json.loads((tmp_path / "fleet.json").read_text())["summary"]["count"] == 6
     with pytest.raises(ValueError, match="not a fleet object"):
         check_fleet({"vehicles": 3})
+
+
+def test_arc_report_fleet_reads_a_fleet_file_and_refuses_other_files(tmp_path, capsys):
+    from harness.report.cli import main
+
+    vehicles = [_entry(i, [0.5, 1.5, -0.2]) for i in range(3)]
+    good = tmp_path / "fleet.json"
+    good.write_text(json.dumps({"vehicles": vehicles, "summary": fleet_summary(vehicles)}))
+    assert main(["fleet", "--from", str(good), "--out", str(tmp_path / "report")]) == 0
+    assert (tmp_path / "report" / "fleet_mass.png").is_file()
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"vehicles": [{"draw": {}}], "summary": {}}')
+    assert main(["fleet", "--from", str(bad), "--out", str(tmp_path / "r2")]) == 2
+    assert "vehicles[0]: missing" in capsys.readouterr().err
+    bad.write_text("not json")
+    assert main(["fleet", "--from", str(bad), "--out", str(tmp_path / "r3")]) == 2
+    assert main(["fleet", "--out", str(tmp_path / "r4")]) == 2     # neither --from nor --count
