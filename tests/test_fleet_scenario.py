@@ -8,6 +8,7 @@ import sys
 import pytest
 
 from harness.fleet.draw import draw_vehicle
+from harness.fleet.run import read_journal
 from harness.fleet.summary import fleet_summary
 
 pytestmark = pytest.mark.slow
@@ -22,7 +23,8 @@ def test_fleet_json_through_real_processes(tmp_path):
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
     out = subprocess.run([sys.executable, "-m", "harness.scenarios.cli", "fleet", "--count", "2", "--seed", "5",
-                          "--jobs", "2", "--duration", "4", "--json", "--quiet", "--keep", str(tmp_path)],
+                          "--jobs", "2", "--duration", "4", "--json", "--quiet", "--keep", str(tmp_path),
+                          "--journal", str(tmp_path / "fleet.jsonl")],
                          capture_output=True, text=True, env=env, timeout=300)
     assert out.returncode == 0, out.stderr
     fleet = json.loads(out.stdout)
@@ -42,6 +44,10 @@ def test_fleet_json_through_real_processes(tmp_path):
     for key in SUMMARY_FIELDS:
         assert s[key] == recomputed[key]
     assert s["count"] == 2 and s["cpu_time_s"] > 0
+    # the journal holds the same vehicles, one line each, as they landed
+    journal = read_journal((tmp_path / "fleet.jsonl").read_text())
+    assert journal["vehicles"] == fleet["vehicles"]
+    assert {k: journal["summary"][k] for k in SUMMARY_FIELDS} == {k: s[k] for k in SUMMARY_FIELDS}
 
 
 def test_fleet_refuses_bad_arguments():

@@ -123,3 +123,16 @@ def test_arc_report_fleet_reads_a_fleet_file_and_refuses_other_files(tmp_path, c
     bad.write_text("not json")
     assert main(["fleet", "--from", str(bad), "--out", str(tmp_path / "r3")]) == 2
     assert main(["fleet", "--out", str(tmp_path / "r4")]) == 2     # neither --from nor --count
+
+
+def test_a_journal_gives_the_vehicles_flown_so_far_and_names_a_bad_line():
+    from harness.fleet.run import read_journal
+
+    vehicles = [_entry(i, [0.5 * i, 0.0, 0.0]) for i in (2, 0, 1)]
+    fleet = read_journal("\n".join(json.dumps(v) for v in vehicles) + "\n\n")
+    assert [v["index"] for v in fleet["vehicles"]] == [0, 1, 2]
+    assert fleet["summary"]["count"] == 3 and fleet["summary"]["within_2pct"] == 1.0
+    with pytest.raises(ValueError, match="line 2: not JSON"):
+        read_journal(json.dumps(vehicles[0]) + "\n{truncated")
+    with pytest.raises(ValueError, match="line 1: not a vehicle object"):
+        read_journal("[1, 2]\n")

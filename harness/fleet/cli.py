@@ -1,6 +1,6 @@
 """arc-scenario fleet: draw N random vehicles (docs/fleet.md) and fly each through the hover scenario.
 
-    arc-scenario fleet --count N --seed S [--jobs J] [--duration S] [--keep DIR] [--json] [--out FILE]
+    arc-scenario fleet --count N --seed S [--jobs J] [--duration S] [--keep DIR] [--json] [--out FILE] [--journal FILE]
 """
 
 from __future__ import annotations
@@ -22,6 +22,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--keep", default=None, metavar="DIR", help="keep each vehicle's file and logs in DIR/NNN")
     ap.add_argument("--json", action="store_true", help="print one JSON object (vehicles, summary)")
     ap.add_argument("--out", default=None, metavar="FILE", help="also write the JSON object to FILE")
+    ap.add_argument("--journal", default=None, metavar="FILE",
+                    help="append each vehicle's object to FILE (JSON lines) as its flight ends")
     ap.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     return ap
 
@@ -41,7 +43,7 @@ def main(argv=None) -> int:
 
     try:
         fleet = fly_fleet(args.count, args.seed, jobs=args.jobs, duration=args.duration, keep_dir=args.keep,
-                          progress=None if args.quiet else print_progress)
+                          journal=args.journal, progress=None if args.quiet else print_progress)
     except (OSError, ValueError) as exc:
         print(f"arc-scenario fleet: {exc}", file=sys.stderr)
         return 1

@@ -11,6 +11,7 @@ for the same one).
 from __future__ import annotations
 
 import contextlib
+import json
 import math
 import multiprocessing
 import os
@@ -119,9 +120,12 @@ def _pin_worker(cpus) -> None:
 
 
 def fly_fleet(count: int, seed: int, *, jobs: int = 1, duration: float = HOVER_DURATION_S,
-              keep_dir: str | None = None, progress=None) -> dict:
+              keep_dir: str | None = None, progress=None, journal: str | None = None) -> dict:
     """Fly ``count`` vehicles of fleet ``seed`` with ``jobs`` flights at once; the fleet JSON object
-    (``vehicles`` in index order, ``summary``), with the wall time of the whole fleet."""
+    (``vehicles`` in index order, ``summary``), with the wall time of the whole fleet.
+
+    ``journal``: a file each vehicle's object is appended to as one JSON line the moment its
+    flight is done, so that a fleet stopped half-way keeps what it flew (``read_journal``)."""
     if count < 1:
         raise ValueError(f"--count must be >= 1, got {count}")
     if jobs < 1:
@@ -129,13 +133,22 @@ def fly_fleet(count: int, seed: int, *, jobs: int = 1, duration: float = HOVER_D
     started = time.monotonic()
     entries = []
 
+    journal_file = open(journal, "a", encoding="utf-8") if journal else None
+
     def done(entry):
         entries.append(entry)
+        if journal_file is not None:
+            journal_file.write(json.dumps(entry) + "\n")
+            journal_file.flush()
         if progress is not None:
             progress(entry, len(entries), count)
 
-    with _bytecode_cache():
-        _fly_all(count, seed, jobs, duration, keep_dir, done)
+    try:
+        with _bytecode_cache():
+            _fly_all(count, seed, jobs, duration, keep_dir, done)
+    finally:
+        if journal_file is not None:
+            journal_file.close()
     entries.sort(key=lambda e: e["index"])
     summary = fleet_summary(entries)
     cpu = [e.get("cpu_time_s") for e in entries if e.get("cpu_time_s") is not None]
@@ -143,6 +156,24 @@ def fly_fleet(count: int, seed: int, *, jobs: int = 1, duration: float = HOVER_D
                     "wall_time_s": time.monotonic() - started,
                     "cpu_time_s": sum(cpu), "cpu_time_per_vehicle_s": sum(cpu) / len(cpu) if cpu else None})
     return {"vehicles": entries, "summary": summary}
+
+
+def read_journal(text: str) -> dict:
+    """The fleet object of a journal's lines (the vehicles flown so far, the summary of those);
+    ValueError naming the line that is not a vehicle object."""
+    entries = []
+    for number, line in enumerate(text.splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            entry = json.loads(line)
+        except ValueError as exc:
+            raise ValueError(f"line {number}: not JSON ({exc})") from None
+        if not isinstance(entry, dict) or "draw" not in entry:
+            raise ValueError(f"line {number}: not a vehicle object")
+        entries.append(entry)
+    entries.sort(key=lambda e: e["index"])
+    return {"vehicles": entries, "summary": fleet_summary(entries)}
 
 
 def _fly_all(count, seed, jobs, duration, keep_dir, done) -> None:

@@ -2,8 +2,9 @@
 
     arc-report fleet --out DIR (--from FILE | --count N [--seed S] [--jobs J] [--duration S])
 
---from reads the JSON object of `arc-scenario fleet --json` (or its --out file); without it the
-fleet is flown first. Writes DIR/fleet_<quantity>.png (the worst diagonal inertia error of each
+--from reads the JSON object of `arc-scenario fleet --json` (or its --out file), or the JSON
+lines of its --journal (a FILE.jsonl: the vehicles flown so far); without it the fleet is flown
+first. Writes DIR/fleet_<quantity>.png (the worst diagonal inertia error of each
 vehicle against its mass, motor time constant, gyro noise, ESC telemetry, layout and rotor radius,
 the aerodynamics' scale), DIR/fleet.md (the summary and one row per vehicle) and DIR/fleet.json.
 """
@@ -62,13 +63,17 @@ def fleet_figures(fleet: dict) -> dict:
             if bad:
                 ax.scatter(bad, [top] * len(bad), marker="x", color="tab:red", label="diverged / failed")
         if log_x:
+            from matplotlib.ticker import LogFormatter
+
             ax.set_xscale("log")
+            ax.xaxis.set_major_formatter(LogFormatter(labelOnlyBase=False))
+            ax.xaxis.set_minor_formatter(LogFormatter(labelOnlyBase=False, minor_thresholds=(2, 0.5)))
         _limit_lines(ax)
         ax.set_xlabel(label)
         ax.set_ylabel("worst |J error| [%]")
         ax.set_ylim(0.0, top * 1.05)
         ax.set_title(f"Inertia error against {label.split(' [')[0]}")
-        ax.legend(fontsize=7, loc="upper right")
+        ax.legend(fontsize=7, loc="best")
         fig.tight_layout()
         out[f"fleet_{stem}"] = fig
     for stem, label, value, cats in CATEGORIES:
@@ -87,7 +92,7 @@ def fleet_figures(fleet: dict) -> dict:
         ax.set_ylabel("worst |J error| [%]")
         ax.set_ylim(0.0, top * 1.05)
         ax.set_title(f"Inertia error by {label}")
-        ax.legend(fontsize=7, loc="upper right")
+        ax.legend(fontsize=7, loc="best")
         fig.tight_layout()
         out[f"fleet_{stem}"] = fig
     return out
@@ -180,7 +185,13 @@ def main(argv=None) -> int:
         return 2
     if args.source is not None:
         try:
-            fleet = json.loads(Path(args.source).read_text(encoding="utf-8"))
+            text = Path(args.source).read_text(encoding="utf-8")
+            if args.source.endswith(".jsonl"):
+                from harness.fleet.run import read_journal
+
+                fleet = read_journal(text)
+            else:
+                fleet = json.loads(text)
             check_fleet(fleet)
         except (OSError, ValueError) as exc:   # json.JSONDecodeError is a ValueError
             print(f"arc-report fleet: {args.source}: {exc}", file=sys.stderr)
