@@ -52,6 +52,7 @@ def test_targets_met_by_a_good_fleet_and_missed_by_one_bad_figure():
     assert fleet_summary(bad_tau)["targets"]["motor_tau_within_30pct_without_esc"] is False
     late = good[:-1] + [_entry(9, [0.5, 0.5, 0.5], esc=False, warnings=["DRIFT from 35.00 s"])]
     assert fleet_summary(late)["targets"]["no_late_warnings"] is False
+    assert fleet_summary(late)["warning_counts"] == {"DRIFT": 1} and fleet_summary(good)["warning_counts"] == {}
     one_at_3 = good[:-1] + [_entry(9, [3.0, 0.0, 0.0], esc=False)]
     s = fleet_summary(one_at_3)
     assert s["targets"]["all_within_5pct"] and s["targets"]["most_within_2pct"] and s["within_2pct"] == 0.9

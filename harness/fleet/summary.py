@@ -119,6 +119,15 @@ def _all_within(pairs, limit) -> bool | None:
     return all(v <= limit for v in values)
 
 
+def warning_counts(vehicles) -> dict:
+    """{flag name: how many vehicles raised it in their last seconds}."""
+    counts = {}
+    for v in vehicles:
+        for name in {w.split(" ", 1)[0] for w in v["warnings"]}:
+            counts[name] = counts.get(name, 0) + 1
+    return dict(sorted(counts.items()))
+
+
 def fleet_summary(vehicles: list[dict]) -> dict:
     """The fleet's summary: ``within_Xpct`` are the fractions of the vehicles whose worst diagonal
     inertia element is within X % (a failed or diverged vehicle counts as outside), the worst
@@ -158,5 +167,6 @@ def fleet_summary(vehicles: list[dict]) -> dict:
         "diverged": sum(1 for v in vehicles if v["diverged"]),
         "failed": sum(1 for v in vehicles if v.get("error")),
         "with_warnings": sum(1 for v in vehicles if v["warnings"]),
+        "warning_counts": warning_counts(vehicles),
         "targets": targets,
     }
