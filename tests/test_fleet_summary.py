@@ -12,7 +12,7 @@ from sim.vehicle_file import load_vehicle_text
 
 
 def _entry(index, errors, *, esc=True, mass=0.1, diverged=False, warnings=(), tau=None, damping=None):
-    draw = {"index": index, "name": f"v{index}", "esc": esc, "layout": "quad_x", "mass": 1.0, "motor_tau": 0.02,
+    draw = {"index": index, "name": f"v{index}", "esc": esc, "motor_gain": 0.9 + 0.01 * index, "layout": "quad_x", "mass": 1.0, "motor_tau": 0.02,
             "esc_rate_hz": 100.0 if esc else 0.0, "gyro_noise": 0.01, "rotor_radius": 0.1,
             "com_offset_pct_of_arm": 1.0}
     result = {"inertia_true": [1.0, 1.0, 2.0], "inertia_estimate": [1 + e / 100 for e in errors],
@@ -99,7 +99,8 @@ def test_fleet_report_writes_a_figure_per_quantity_and_a_row_per_vehicle(tmp_pat
     written = write_fleet_report(fleet, tmp_path)
     pngs = sorted(p.name for p in written if p.suffix == ".png")
     assert pngs == sorted(f"fleet_{q}.png" for q in ("mass", "motor_tau", "gyro_noise", "rotor_radius",
-                                                     "com_offset", "layout", "esc"))
+                                                     "com_offset", "motor_gain", "layout", "esc",
+                                                     "mass_error_gain"))
     assert all((tmp_path / p).stat().st_size > 2000 for p in pngs)
     md = (tmp_path / "fleet.md").read_text()
     assert sum(1 for line in md.splitlines() if line.startswith("| ") and "quad_x" in line) == 6

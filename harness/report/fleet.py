@@ -25,6 +25,7 @@ QUANTITIES = (
     ("gyro_noise", "gyro noise [rad/s, 1-sigma]", lambda d: d["gyro_noise"], False),
     ("rotor_radius", "rotor radius R [m] (aerodynamics scale)", lambda d: d["rotor_radius"], True),
     ("com_offset", "CoM offset [% of the arm]", lambda d: d["com_offset_pct_of_arm"], False),
+    ("motor_gain", "motor gain K", lambda d: d["motor_gain"], False),
 )
 CATEGORIES = (
     ("layout", "layout", lambda d: d["layout"], LAYOUTS),
@@ -95,7 +96,32 @@ def fleet_figures(fleet: dict) -> dict:
         ax.legend(fontsize=7, loc="best")
         fig.tight_layout()
         out[f"fleet_{stem}"] = fig
+    out["fleet_mass_error_gain"] = _mass_error_figure(vehicles)
     return out
+
+
+def _mass_error_figure(vehicles):
+    """The mass error against the motor gain: without ESC telemetry the onboard cannot tell the
+    gain from the mass (the thrust is kn K^2 n_cmd^2, only K^2 / m shows in the acceleration), so
+    its estimate is m / K^2 there: the dashed line, 100 (1 / K^2 - 1)."""
+    from harness.report import figures as F
+
+    fig, ax = F.plt.subplots(figsize=(F.WIDTH, 3.6))
+    for esc, colour in ((True, "tab:blue"), (False, "tab:orange")):
+        pts = [(v["draw"]["motor_gain"], v["mass_error_pct"]) for v in vehicles
+               if bool(v["draw"]["esc"]) == esc and v["mass_error_pct"] is not None]
+        ax.scatter([x for x, _ in pts], [y for _, y in pts], s=18, color=colour,
+                   label=f"ESC telemetry {'on' if esc else 'off'}")
+    ks = [0.78 + 0.005 * i for i in range(67)]
+    ax.plot(ks, [100.0 * (1.0 / (k * k) - 1.0) for k in ks], color="black", linestyle="--", linewidth=0.8,
+            label="100 (1/K^2 - 1)")
+    ax.axhspan(-1.0, 1.0, color="tab:green", alpha=0.15, label="within 1 %")
+    ax.set_xlabel("motor gain K")
+    ax.set_ylabel("mass error [%]")
+    ax.set_title("Mass error against the motor gain")
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    return fig
 
 
 def _f(x, fmt="{:.2f}", none="-"):
