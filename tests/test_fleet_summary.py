@@ -65,6 +65,16 @@ def test_monitor_warnings_only_in_the_window():
     assert monitor_warnings(times, [0] * 6, 40.0) == []
 
 
+def test_a_flight_without_estimates_gives_strict_json():
+    entry = vehicle_entry({"index": 0, "name": "v0", "esc": False}, {
+        "inertia_true": [1.0, 1.0, 2.0], "inertia_estimate": [float("nan")] * 3,
+        "inertia_error_pct": [float("nan")] * 3, "tracking_rms": [float("nan")] * 3, "diverged": True},
+        damping_true=None, motor_tau_true=0.02, warnings=[])
+    json.dumps(entry, allow_nan=False)
+    assert entry["inertia_error_pct"] == [None] * 3 and entry["worst_inertia_error_pct"] is None
+    assert fleet_summary([entry])["within_10pct"] == 0.0
+
+
 def test_relative_errors():
     assert relative_error_pct([1.1, 0.0, 2.0], [1.0, 0.0, 2.5]) == pytest.approx([10.0, None, -20.0])
     assert relative_error_pct(None, 1.0) is None and relative_error_pct(float("nan"), 1.0) is None

@@ -69,7 +69,7 @@ def vehicle_entry(draw: dict, result: dict, *, damping_true, motor_tau_true, war
     damping_est = result.get("damping_estimate")
     tau_est = result.get("motor_tau_estimate")
     errors = result.get("inertia_error_pct")
-    return {
+    return _json_safe({
         "index": draw["index"],
         "name": draw["name"],
         "draw": draw,
@@ -91,7 +91,18 @@ def vehicle_entry(draw: dict, result: dict, *, damping_true, motor_tau_true, war
         "warnings": list(warnings),
         "wall_time_s": result.get("wall_time_s"),
         "error": result.get("error"),
-    }
+    })
+
+
+def _json_safe(value):
+    """NaN and infinities become None (null): the fleet JSON is strict JSON that any reader takes."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    return value
 
 
 def failed_entry(draw: dict, error: str, *, damping_true, motor_tau_true) -> dict:
