@@ -64,11 +64,13 @@ def fleet_figures(fleet: dict) -> dict:
             if bad:
                 ax.scatter(bad, [top] * len(bad), marker="x", color="tab:red", label="diverged / failed")
         if log_x:
-            from matplotlib.ticker import LogFormatter
+            from matplotlib.ticker import FuncFormatter
 
             ax.set_xscale("log")
-            ax.xaxis.set_major_formatter(LogFormatter(labelOnlyBase=False))
-            ax.xaxis.set_minor_formatter(LogFormatter(labelOnlyBase=False, minor_thresholds=(2, 0.5)))
+            ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x:g}"))
+            # label the minor ticks at 2 and 5 times a power of ten only
+            ax.xaxis.set_minor_formatter(FuncFormatter(
+                lambda x, _: f"{x:g}" if f"{x:.0e}"[0] in "25" else ""))
         _limit_lines(ax)
         ax.set_xlabel(label)
         ax.set_ylabel("worst |J error| [%]")
