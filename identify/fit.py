@@ -1,0 +1,305 @@
+"""A log's samples through the onboard's own estimators, with held-out checks and intervals.
+
+Nothing here re-implements an estimator: the per-axis effectiveness, lag, damping and bias come
+from ``onboard.estimation.actuator_lag_from_rates.ActuatorLagFromRates`` (its eq. 1-4), the hover
+thrust and the mass from ``onboard.estimation.mass_estimator.MassEstimator`` (RLS, thesis eq. 6.7
+in its specific-force form), the thrust constant from ``calibrate_kn`` (eq. 6.13), the motor
+time constant from ``onboard.estimation.motor_lag.MotorLagEstimator``. What is added is what a
+log needs and an onboard does not:
+
+* a uniform time base: the estimators run at a fixed step, so the samples are resampled at the
+  log's median rate (the gyro linearly, the command held: the autopilot holds it over a step);
+* the held-out check: the estimator fits one half of the airborne time (``learn`` only there)
+  and its model predicts the filtered angular acceleration s F w of the other half from the
+  command (eq. 2 solved for s F w), R^2 both ways;
+* 95 % intervals from the residual of eq. 2 at the identified T, with the estimator's own count
+  of independent samples (lam / 4 per second, its N_eff).
+
+Pure functions over arrays; no I/O, no clock.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from onboard.estimation.actuator_lag_from_rates import ActuatorLagFromRates, filter_coefficients
+from onboard.estimation.mass_estimator import MassEstimator, MassMode, calibrate_kn
+from onboard.estimation.motor_lag import MotorLagEstimator
+
+__all__ = ["AxisFitResult", "HoverFit", "RatesFit", "Uniform", "filter_bandwidth_hz", "fit_hover_thrust",
+           "fit_mass", "fit_motor_lag", "fit_rates", "kn_from_hover", "resample"]
+
+DECIMATION = 3           # the rates estimator's bank runs at rate / 3 (one axis per sub-step)
+Z95 = 1.96
+
+
+@dataclass(frozen=True)
+class Uniform:
+    """Samples on a uniform grid of step dt_s (N rows)."""
+    dt_s: float
+    t_s: np.ndarray
+    gyro: np.ndarray
+    command: np.ndarray
+    learn: np.ndarray            # bool (N,): airborne
+
+
+def resample(t_s: np.ndarray, gyro: np.ndarray, command: np.ndarray, airborne: np.ndarray,
+             rate_hz: float) -> Uniform:
+    """Gyro interpolated, command and airborne flag held, on a grid at ``rate_hz``."""
+    dt = 1.0 / rate_hz
+    n = int(math.floor((t_s[-1] - t_s[0]) / dt)) + 1
+    t = t_s[0] + dt * np.arange(n)
+    g = np.column_stack([np.interp(t, t_s, gyro[:, j]) for j in range(3)])
+    idx = np.clip(np.searchsorted(t_s, t, side="right") - 1, 0, len(t_s) - 1)
+    return Uniform(dt, t, g, command[idx], airborne[idx].astype(bool))
+
+
+def filter_bandwidth_hz(rate_hz: float) -> float:
+    """F's bandwidth: 10 Hz (the estimator's default), lower where the bank's rate needs it
+    (the estimator requires bandwidth < rate / decimation / 4)."""
+    return min(10.0, 0.8 * rate_hz / DECIMATION / 4.0)
+
+
+@dataclass(frozen=True)
+class AxisFitResult:
+    """One axis of one estimator run (J in command units per rad/s^2)."""
+    inertia: float
+    damping: float
+    bias: float
+    time_constant_s: float
+    lag_identified: bool
+    lag_reason: str
+    lag_rel_std: float
+    best_fit_s: float
+
+
+@dataclass(frozen=True)
+class RatesFit:
+    """The full fit, the two half fits, held-out R^2 and 95 % intervals per axis."""
+    full: tuple[AxisFitResult, ...]
+    halves: tuple[tuple[AxisFitResult, ...], tuple[AxisFitResult, ...]]
+    r2_heldout: tuple[tuple[float, float], ...]     # per axis: (fit 1st -> predict 2nd, fit 2nd -> 1st)
+    ci_inertia: tuple[tuple[float, float], ...]
+    ci_damping: tuple[tuple[float, float], ...]     # of D (command units per rad/s)
+    learn_s: float
+    bandwidth_hz: float
+    series: dict                                    # for plots: t, measured and predicted s F w per axis
+
+
+def _estimator(dt: float, bandwidth_hz: float) -> ActuatorLagFromRates:
+    # no forgetting (a log is one batch), a learning time that two short halves can reach
+    return ActuatorLagFromRates(dt=dt, decimation=DECIMATION, bandwidth=bandwidth_hz, forgetting_time=1e9,
+                                min_time=2.0, gyroscopic=False)
+
+
+def _run(u: Uniform, learn: np.ndarray, bandwidth_hz: float) -> tuple[AxisFitResult, ...]:
+    est = _estimator(u.dt_s, bandwidth_hz)
+    update = est.update
+    for w, c, flag in zip(u.gyro.tolist(), u.command.tolist(), learn.tolist()):
+        update(w, c, flag)
+    res = est.estimate()
+    return tuple(AxisFitResult(a.inertia, a.damping, a.bias, a.lag.best_fit if math.isfinite(a.lag.best_fit)
+                               else a.lag.time_constant, a.lag.identified, a.lag.reason, a.lag.rel_std,
+                               a.lag.best_fit) for a in res.axes)
+
+
+def _filter2(x: np.ndarray, lam: float, dt: float, first_order_hold: bool) -> tuple[np.ndarray, np.ndarray]:
+    """F = lam^2/(s+lam)^2 over a sequence, the estimator's discretisation: (F x, s F x)."""
+    (p11, p12), (p21, p22) = filter_coefficients(lam, dt)[0]
+    g01, g02 = filter_coefficients(lam, dt)[1]
+    g11, g12 = filter_coefficients(lam, dt)[2] if first_order_hold else (0.0, 0.0)
+    n = len(x)
+    y1 = [0.0] * n
+    y2 = [0.0] * n
+    xs = x.tolist()
+    a1, a2 = xs[0], 0.0
+    y1[0] = a1
+    for k in range(1, n):
+        u0 = xs[k - 1]
+        du = xs[k] - u0
+        a1, a2 = (p11 * a1 + p12 * a2 + g01 * u0 + g11 * du, p21 * a1 + p22 * a2 + g02 * u0 + g12 * du)
+        y1[k] = a1
+        y2[k] = a2
+    return np.array(y1), np.array(y2)
+
+
+def _pt1(x: np.ndarray, tau: float, dt: float) -> np.ndarray:
+    """Unit PT1 with a first-order hold on a smooth input (the estimator's bank model)."""
+    e = math.exp(-dt / tau)
+    c = 1.0 - (tau / dt) * (1.0 - e)
+    b0, b1 = 1.0 - e - c, c
+    xs = x.tolist()
+    out = [0.0] * len(xs)
+    y = xs[0]
+    out[0] = y
+    for k in range(1, len(xs)):
+        y = e * y + b0 * xs[k - 1] + b1 * xs[k]
+        out[k] = y
+    return np.array(out)
+
+
+def _r2(measured: np.ndarray, predicted: np.ndarray) -> float:
+    if len(measured) < 10:
+        return math.nan
+    ss = float(np.sum((measured - measured.mean()) ** 2))
+    return 1.0 - float(np.sum((measured - predicted) ** 2)) / ss if ss > 0.0 else math.nan
+
+
+def fit_rates(u: Uniform) -> RatesFit:
+    """Run the rates estimator on all airborne samples, on each half, and check each half on the other."""
+    bw = filter_bandwidth_hz(1.0 / u.dt_s)
+    lam = 2.0 * math.pi * bw
+    airborne_time = np.cumsum(u.learn) * u.dt_s
+    total = float(airborne_time[-1]) if len(airborne_time) else 0.0
+    first = u.learn & (airborne_time <= total / 2.0)
+    second = u.learn & ~first
+    full = _run(u, u.learn, bw)
+    halves = (_run(u, first, bw), _run(u, second, bw))
+    # the regressors of eq. 2, once per axis (the estimator's filters over the whole record)
+    r2s, ci_j, ci_d = [], [], []
+    series = {"t": u.t_s, "measured": [], "predicted": [], "mask_first": first, "mask_second": second}
+    n_eff = max(1.0, total * lam / 4.0)
+    for a in range(3):
+        fw, sfw = _filter2(u.gyro[:, a], lam, u.dt_s, True)
+        ftau, _ = _filter2(u.command[:, a], lam, u.dt_s, False)
+
+        def predict(fit: AxisFitResult) -> np.ndarray:
+            if not (math.isfinite(fit.inertia) and fit.inertia != 0.0 and math.isfinite(fit.time_constant_s)):
+                return np.full(len(sfw), np.nan)
+            y = _pt1(ftau, fit.time_constant_s, u.dt_s)
+            return (y - fit.damping * fw - fit.bias) / fit.inertia
+
+        p_second = predict(halves[0][a])      # fitted on the first half
+        p_first = predict(halves[1][a])
+        r2s.append((_r2(sfw[second], p_second[second]), _r2(sfw[first], p_first[first])))
+        pred = np.where(second, p_second, p_first)
+        series["measured"].append(sfw)
+        series["predicted"].append(pred)
+        # 95 % intervals of J and D from the full fit's residual of eq. 2 (y = J sFw + D Fw + b)
+        f = full[a]
+        m = u.learn
+        if m.sum() > 10 and math.isfinite(f.inertia) and math.isfinite(f.time_constant_s):
+            y = _pt1(ftau, f.time_constant_s, u.dt_s)[m]
+            phi = np.column_stack([sfw[m], fw[m], np.ones(int(m.sum()))])
+            res = y - phi @ np.array([f.inertia, f.damping, f.bias])
+            s2 = float(res @ res) / max(1, len(res) - 3)
+            try:
+                cov = np.linalg.inv(phi.T @ phi) * s2 * (len(res) / n_eff)
+                sj, sd = math.sqrt(max(cov[0, 0], 0.0)), math.sqrt(max(cov[1, 1], 0.0))
+            except np.linalg.LinAlgError:
+                sj = sd = math.inf
+        else:
+            sj = sd = math.inf
+        ci_j.append((f.inertia - Z95 * sj, f.inertia + Z95 * sj))
+        ci_d.append((f.damping - Z95 * sd, f.damping + Z95 * sd))
+    return RatesFit(full, halves, tuple(r2s), tuple(ci_j), tuple(ci_d), total, bw, series)
+
+
+@dataclass(frozen=True)
+class HoverFit:
+    """Hover thrust (normalised) or mass (kg) from the mass RLS, full and per half."""
+    value: float
+    ci: tuple[float, float]
+    halves: tuple[float, float]
+    samples: int
+    series_t: np.ndarray
+    series_value: np.ndarray
+
+
+def _specific_force_rls(thrust: np.ndarray, accel: np.ndarray, mask: np.ndarray, dt: float):
+    """MassEstimator in its specific-force form (y = -f_z = theta T): theta and its running value."""
+    est = MassEstimator(kn=1.0, mode=MassMode.SPECIFIC_FORCE, initial_mass=1.0, P0=1e6, R=1.0, dt=dt,
+                        mass_min=0.0, mass_max=math.inf)
+    trace = np.full(len(thrust), np.nan)
+    ok = mask & np.isfinite(thrust) & np.isfinite(accel).all(axis=1) & (thrust > 0.0)
+    idx = np.flatnonzero(ok)
+    th = thrust[idx].tolist()
+    acc = accel[idx].tolist()
+    upd = est.update_thrust
+    vals = []
+    for T, f in zip(th, acc):
+        upd(T, None, f, True)
+        vals.append(est.theta)
+    trace[idx] = vals
+    return est.theta, len(idx), trace, idx
+
+
+def _hover_like(thrust, accel, airborne, g=9.80665):
+    """Airborne samples away from the manoeuvres' extremes: |f_z| within 3 m/s^2 of g."""
+    fz = -accel[:, 2]
+    return airborne & np.isfinite(fz) & (np.abs(fz - g) < 3.0)
+
+
+def fit_hover_thrust(t_s, thrust, accel, airborne, dt, g=9.80665) -> HoverFit | None:
+    """u_hover = g / theta, theta = -f_z / u from the RLS (a thrust linear in the command, as PX4's
+    hover-thrust estimator assumes); halves of the airborne time for the interval."""
+    mask = _hover_like(thrust, accel, airborne, g)
+    if mask.sum() < 20:
+        return None
+    theta, n, trace, idx = _specific_force_rls(thrust, accel, mask, dt)
+    cum = np.cumsum(mask)
+    first = mask & (cum <= cum[-1] / 2)
+    h = []
+    for half in (first, mask & ~first):
+        th, nh, _, _ = _specific_force_rls(thrust, accel, half, dt)
+        h.append(g / th if nh > 10 and th > 0 else math.nan)
+    value = g / theta if theta > 0 else math.nan
+    # residual spread of u against g-scaled specific force, with the rates estimator's count of
+    # independent samples replaced by one per 0.1 s (vertical dynamics are slow)
+    fz = -accel[mask, 2]
+    u = thrust[mask]
+    res = u - value * fz / g
+    n_eff = max(1.0, mask.sum() * dt / 0.1)
+    stat = Z95 * float(np.std(res)) / math.sqrt(n_eff)
+    half_spread = abs(h[0] - h[1]) / 2.0 if all(map(math.isfinite, h)) else math.inf
+    w = max(stat, half_spread)
+    return HoverFit(value, (value - w, value + w), (h[0], h[1]), n, t_s, g / trace)
+
+
+def fit_mass(t_s, rotor_thrust_n: np.ndarray, accel, airborne, dt, g=9.80665) -> HoverFit | None:
+    """Mass from the collective rotor thrust [N] and the specific force (MassEstimator, theta = 1/m)."""
+    mask = _hover_like(rotor_thrust_n, accel, airborne, g) & np.isfinite(rotor_thrust_n)
+    if mask.sum() < 20:
+        return None
+    theta, n, trace, _ = _specific_force_rls(rotor_thrust_n, accel, mask, dt)
+    cum = np.cumsum(mask)
+    first = mask & (cum <= cum[-1] / 2)
+    h = []
+    for half in (first, mask & ~first):
+        th, nh, _, _ = _specific_force_rls(rotor_thrust_n, accel, half, dt)
+        h.append(1.0 / th if nh > 10 and th > 0 else math.nan)
+    value = 1.0 / theta if theta > 0 else math.nan
+    w = abs(h[0] - h[1]) / 2.0 if all(map(math.isfinite, h)) else math.inf
+    return HoverFit(value, (value - w, value + w), (h[0], h[1]), n, t_s, 1.0 / trace)
+
+
+def kn_from_hover(sum_n2: np.ndarray, accel: np.ndarray, airborne: np.ndarray, mass: float,
+                  g: float = 9.80665) -> float:
+    """The effective thrust constant of the logged speeds with a known mass (eq. 6.13 averaged
+    over the airborne samples, the specific force standing in for g + z_ddot)."""
+    fz = -accel[:, 2]
+    m = _hover_like(np.ones(len(fz)), accel, airborne, g) & np.isfinite(sum_n2) & (sum_n2 > 0)
+    if m.sum() < 20:
+        raise ValueError("too few airborne samples to calibrate kn")
+    # calibrate_kn's average m g / mean(S) with each sample's S scaled to the hover (S g / f_z)
+    samples = [(s * g / f, 1.0) for s, f in zip(sum_n2[m].tolist(), fz[m].tolist())]
+    return calibrate_kn(samples, mass, g)
+
+
+def fit_motor_lag(motors: np.ndarray, esc_rad_s: np.ndarray, max_speed: float, airborne: np.ndarray,
+                  dt: float):
+    """Per-motor and vehicle time constant from commanded (motors x max_speed) and ESC speeds."""
+    m = motors.shape[1]
+    est = MotorLagEstimator(m, max_speed, forgetting_time=1e9)
+    have = np.isfinite(esc_rad_s).all(axis=1) & airborne
+    cmd = np.nan_to_num(motors * max_speed).tolist()
+    meas = esc_rad_s.tolist()
+    flags = have.tolist()
+    for c, n, f in zip(cmd, meas, flags):
+        if f:
+            est.update(n)
+        est.predict(c, dt)
+    return est.estimate()
