@@ -11,7 +11,10 @@ log needs and an onboard does not:
   log's median rate (the gyro linearly, the command held: the autopilot holds it over a step);
 * the held-out check: the estimator fits one half of the airborne time (``learn`` only there)
   and its model predicts the filtered angular acceleration s F w of the other half from the
-  command (eq. 2 solved for s F w), R^2 both ways;
+  command (eq. 2 solved for s F w), R^2 both ways. The halves interleave in blocks of
+  ``BLOCK_S`` of airborne time (even blocks one half, odd the other): a calibration manoeuvre
+  excites the axes one after another, and a first/second split would leave an axis unexcited in
+  one half and call a well-identified axis a failure;
 * 95 % intervals from the residual of eq. 2 at the identified T, with the estimator's own count
   of independent samples (lam / 4 per second, its N_eff).
 
@@ -29,9 +32,11 @@ from onboard.estimation.actuator_lag_from_rates import ActuatorLagFromRates, fil
 from onboard.estimation.mass_estimator import MassEstimator, MassMode, calibrate_kn
 from onboard.estimation.motor_lag import MotorLagEstimator
 
-__all__ = ["AxisFitResult", "HoverFit", "RatesFit", "Uniform", "filter_bandwidth_hz", "fit_hover_thrust",
+__all__ = ["G_DEFAULT", "AxisFitResult", "HoverFit", "fit_hover_form", "split_halves", "RatesFit", "Uniform", "filter_bandwidth_hz", "fit_hover_thrust",
            "fit_mass", "fit_motor_lag", "fit_rates", "kn_from_hover", "resample"]
 
+BLOCK_S = 2.0            # s of airborne time per held-out block
+G_DEFAULT = 9.80665
 DECIMATION = 3           # the rates estimator's bank runs at rate / 3 (one axis per sub-step)
 Z95 = 1.96
 
@@ -148,14 +153,20 @@ def _r2(measured: np.ndarray, predicted: np.ndarray) -> float:
     return 1.0 - float(np.sum((measured - predicted) ** 2)) / ss if ss > 0.0 else math.nan
 
 
+def split_halves(mask: np.ndarray, dt: float, block_s: float = BLOCK_S) -> tuple[np.ndarray, np.ndarray]:
+    """The two held-out halves of the samples in ``mask``: alternate blocks of its time."""
+    block = (np.cumsum(mask) * dt // block_s).astype(np.int64)
+    first = mask & (block % 2 == 0)
+    return first, mask & ~first
+
+
 def fit_rates(u: Uniform) -> RatesFit:
     """Run the rates estimator on all airborne samples, on each half, and check each half on the other."""
     bw = filter_bandwidth_hz(1.0 / u.dt_s)
     lam = 2.0 * math.pi * bw
     airborne_time = np.cumsum(u.learn) * u.dt_s
     total = float(airborne_time[-1]) if len(airborne_time) else 0.0
-    first = u.learn & (airborne_time <= total / 2.0)
-    second = u.learn & ~first
+    first, second = split_halves(u.learn, u.dt_s)
     full = _run(u, u.learn, bw)
     halves = (_run(u, first, bw), _run(u, second, bw))
     # the regressors of eq. 2, once per axis (the estimator's filters over the whole record)
@@ -240,10 +251,8 @@ def fit_hover_thrust(t_s, thrust, accel, airborne, dt, g=9.80665) -> HoverFit | 
     if mask.sum() < 20:
         return None
     theta, n, trace, idx = _specific_force_rls(thrust, accel, mask, dt)
-    cum = np.cumsum(mask)
-    first = mask & (cum <= cum[-1] / 2)
     h = []
-    for half in (first, mask & ~first):
+    for half in split_halves(mask, dt):
         th, nh, _, _ = _specific_force_rls(thrust, accel, half, dt)
         h.append(g / th if nh > 10 and th > 0 else math.nan)
     value = g / theta if theta > 0 else math.nan
@@ -259,16 +268,45 @@ def fit_hover_thrust(t_s, thrust, accel, airborne, dt, g=9.80665) -> HoverFit | 
     return HoverFit(value, (value - w, value + w), (h[0], h[1]), n, t_s, g / trace)
 
 
+def fit_hover_form(t_s, thrust, tilt_cos, airborne, dt, g=9.80665) -> HoverFit | None:
+    """Without an accelerometer: MassEstimator's hover form (y = g = theta cos(phi) cos(theta) T,
+    the mean vertical acceleration of a hover being zero); theta = 1 / (hover thrust / g)."""
+    mask = airborne & np.isfinite(thrust) & np.isfinite(tilt_cos) & (thrust > 0.0)
+    if mask.sum() < 20:
+        return None
+
+    def run(m):
+        est = MassEstimator(kn=1.0, mode=MassMode.HOVER, initial_mass=1.0, P0=1e6, R=1.0, dt=dt,
+                            mass_min=0.0, mass_max=math.inf)
+        idx = np.flatnonzero(m)
+        trace = np.full(len(thrust), np.nan)
+        vals = []
+        for T, c in zip(thrust[idx].tolist(), tilt_cos[idx].tolist()):
+            # the estimator takes an attitude quaternion: a roll-only one with the same tilt cosine
+            half = 0.5 * math.acos(max(-1.0, min(1.0, c)))
+            est.update_thrust(T, (math.cos(half), math.sin(half), 0.0, 0.0), None, True)
+            vals.append(est.theta)
+        trace[idx] = vals
+        return est.theta, len(idx), trace
+
+    theta, n, trace = run(mask)
+    h = []
+    for half in split_halves(mask, dt):
+        th, nh, _ = run(half)
+        h.append(g / th if nh > 10 and th > 0 else math.nan)
+    value = g / theta if theta > 0 else math.nan
+    w = abs(h[0] - h[1]) / 2.0 if all(map(math.isfinite, h)) else math.inf
+    return HoverFit(value, (value - w, value + w), (h[0], h[1]), n, t_s, g / trace)
+
+
 def fit_mass(t_s, rotor_thrust_n: np.ndarray, accel, airborne, dt, g=9.80665) -> HoverFit | None:
     """Mass from the collective rotor thrust [N] and the specific force (MassEstimator, theta = 1/m)."""
     mask = _hover_like(rotor_thrust_n, accel, airborne, g) & np.isfinite(rotor_thrust_n)
     if mask.sum() < 20:
         return None
     theta, n, trace, _ = _specific_force_rls(rotor_thrust_n, accel, mask, dt)
-    cum = np.cumsum(mask)
-    first = mask & (cum <= cum[-1] / 2)
     h = []
-    for half in (first, mask & ~first):
+    for half in split_halves(mask, dt):
         th, nh, _, _ = _specific_force_rls(rotor_thrust_n, accel, half, dt)
         h.append(1.0 / th if nh > 10 and th > 0 else math.nan)
     value = 1.0 / theta if theta > 0 else math.nan

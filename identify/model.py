@@ -60,3 +60,4 @@ class LogSamples:
     hover_estimate: np.ndarray | None = None   # (N,) the autopilot's own hover-thrust estimate, or None
     airborne_source: str = "derived"   # "land_detector" | "derived"
     notes: tuple[str, ...] = ()        # what the reader found missing or assumed
+    tilt_cos: np.ndarray | None = None         # (N,) cos(roll) cos(pitch), where the log has the attitude

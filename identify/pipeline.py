@@ -1,0 +1,215 @@
+"""From a log's samples to the identification result: segments, fits, verdicts (no I/O).
+
+``identify_samples`` returns an :class:`Identification`: the JSON-ready ``result`` (the keys of
+docs/identify.md) and the fits behind it (for plots).
+
+Absolute inertia, two ways:
+
+* the command is a torque in N m (ARC's telemetry): J is an inertia already, in the units of the
+  onboard's thrust model; with ``mass`` it is scaled by m g / (the logged hover thrust), which
+  removes any error of the onboard's kn or motor gain (thrust and torque share kn n^2);
+* the log has the motor outputs and a rotor geometry is known (``airframe``, or PX4's CA_ROTOR*
+  parameters): the torque is rebuilt from the motors, B kn_eff s_i, with s_i = (u_i n_max)^2 for
+  an ARC airframe (outputs are speeds / max_speed) or PX4's thrust model (1 - f) u + f u^2
+  (THR_MDL_FAC = f), and kn_eff calibrated by ``calibrate_kn`` with ``mass``; the rates
+  estimator then fits that torque and its J is the inertia in kg m^2.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from identify.fit import G_DEFAULT, HoverFit, RatesFit, fit_hover_thrust, fit_hover_form, fit_mass, \
+    fit_motor_lag, fit_rates, kn_from_hover, resample
+from identify.model import AxisModel, LogSamples
+from identify.segments import airborne_segments, refine_airborne
+from identify.verdict import axis_models, hover_verdict, suggestions
+
+__all__ = ["Identification", "identify_samples", "px4_geometry"]
+
+
+@dataclass(frozen=True)
+class Identification:
+    result: dict
+    models: list[AxisModel]
+    rates: RatesFit | None
+    hover: HoverFit | None
+    inertia_fit: RatesFit | None
+
+
+def px4_geometry(params: dict) -> list[tuple[float, float, float, float]] | None:
+    """(x, y, z, spin sign) per rotor from CA_ROTOR*_PX/PY/PZ/KM, in actuator order (FRD)."""
+    n = int(params.get("CA_ROTOR_COUNT", 0))
+    if n <= 0:
+        return None
+    out = []
+    for i in range(n):
+        try:
+            km = params[f"CA_ROTOR{i}_KM"]
+            out.append((params[f"CA_ROTOR{i}_PX"], params[f"CA_ROTOR{i}_PY"], params.get(f"CA_ROTOR{i}_PZ", 0.0),
+                        1.0 if km > 0 else -1.0))
+        except KeyError:
+            return None
+    return out
+
+
+def _torque_matrix(rotors, km: float) -> np.ndarray:
+    """Rows L, M, N per unit rotor thrust (onboard.control.allocation's convention)."""
+    return np.array([[-y for x, y, z, s in rotors], [x for x, y, z, s in rotors],
+                     [s * km for x, y, z, s in rotors]])
+
+
+def _segments_json(t_s, airborne):
+    return [{"start_s": round(s.t_start_s, 3), "stop_s": round(s.t_stop_s, 3)} for s in airborne_segments(t_s, airborne)]
+
+
+def _num(x, digits=6):
+    if x is None or not isinstance(x, (int, float)) or not math.isfinite(x):
+        return None
+    return float(f"{x:.{digits}g}")
+
+
+def _axis_json(m: AxisModel) -> dict:
+    eff_ci = m.ci.get("effectiveness")
+    return {
+        "effectiveness": _num(m.effectiveness),
+        "effectiveness_ci": [_num(v) for v in eff_ci] if eff_ci else None,
+        "lag_s": _num(m.time_constant_s),
+        "damping": _num(m.damping_per_s),
+        "bias": _num(m.bias),
+        "r2_holdout": _num(m.r2_heldout, 4),
+        "identified": m.identified["effectiveness"],
+        "reason": m.reasons["effectiveness"],
+        "lag_identified": m.identified["lag"],
+        "lag_reason": m.reasons["lag"],
+        "damping_identified": m.identified["damping"],
+    }
+
+
+def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None, motor_gain: float = 1.0,
+                     g: float = G_DEFAULT) -> Identification:
+    """Everything a log tells; ``airframe`` an onboard.airframe.Airframe, ``mass`` kg, ``motor_gain``
+    the motors' K (speed reached per speed commanded; the vehicle file's [motors] gain)."""
+    dt = 1.0 / s.rate_hz if s.rate_hz > 0 else math.nan
+    notes = list(s.notes)
+    airborne = refine_airborne(s.t_s, s.thrust, s.accel, s.airborne) if np.isfinite(s.accel).any() else (
+        s.airborne & (np.nan_to_num(s.thrust) > 0.0))
+    u = resample(s.t_s, s.gyro, s.command, airborne, s.rate_hz) if len(s.t_s) > 10 and s.rate_hz > 0 else None
+    airborne_s = float(u.learn.sum() * u.dt_s) if u is not None else 0.0
+    rates = fit_rates(u) if u is not None and airborne_s > 0.0 else None
+    absolute_cmd = s.autopilot == "arc"
+    # hover thrust: specific-force form where there is an accelerometer, hover form otherwise
+    hover = None
+    if airborne_s > 0.0:
+        if np.isfinite(s.accel).any():
+            hover = fit_hover_thrust(s.t_s, s.thrust, s.accel, airborne, dt, g)
+        elif s.tilt_cos is not None:
+            hover = fit_hover_form(s.t_s, s.thrust, s.tilt_cos, airborne, dt, g)
+    hv = hover_verdict(hover, airborne_s)
+    models = axis_models(rates, airborne_s, s.rate_hz, absolute=False)
+
+    inertia = kn = mass_est = motor_tau = None
+    inertia_fit = inertia_models = None
+    rotors = km = None
+    if airframe is not None:
+        rotors, km = airframe.rotors, airframe.km
+    elif s.parameters and px4_geometry(s.parameters):
+        rotors = px4_geometry(s.parameters)
+        km = abs(s.parameters.get("CA_ROTOR0_KM", 0.05))
+    if mass is not None and rates is not None:
+        if absolute_cmd and hover is not None and hv["identified"]:
+            scale = mass * g / hover.value            # true weight / the onboard's hover thrust (N)
+            inertia_models = axis_models(rates, airborne_s, s.rate_hz, absolute=True)
+            inertia = _inertia_json(inertia_models, scale)
+            kn_note = f"torque scaled by m g / hover thrust = {scale:.4f}"
+            notes.append(kn_note)
+        elif s.motors is not None and rotors is not None and np.isfinite(s.accel).any() \
+                and s.motors.shape[1] == len(rotors):
+            mot = np.nan_to_num(s.motors)
+            if airframe is not None:
+                speeds2 = (mot * airframe.max_speed) ** 2
+            else:
+                f = s.parameters.get("THR_MDL_FAC", 0.0)
+                speeds2 = (1.0 - f) * mot + f * mot * mot
+            try:
+                kn = kn_from_hover(speeds2.sum(axis=1), s.accel, airborne, mass, g)
+            except ValueError as exc:
+                notes.append(f"kn not calibrated: {exc}")
+            if kn is not None:
+                torque = (_torque_matrix(rotors, km) @ (kn * speeds2).T).T
+                ui = resample(s.t_s, s.gyro, torque, airborne, s.rate_hz)
+                inertia_fit = fit_rates(ui)
+                inertia_models = axis_models(inertia_fit, airborne_s, s.rate_hz, absolute=True)
+                inertia = _inertia_json(inertia_models, 1.0)
+        if inertia is None and inertia_models is not None:
+            notes.append("inertia not identified: " + "; ".join(
+                f"{m.axis}: {m.reasons['inertia']}" for m in inertia_models if not m.identified["inertia"]))
+        elif inertia is None:
+            notes.append("inertia: needs the motor outputs and a rotor geometry (--airframe or CA_ROTOR*), "
+                         "or ARC's torque telemetry, and the accelerometer")
+    if airframe is not None and airborne_s > 0.0 and np.isfinite(s.accel).any():
+        if s.esc_rad_s is not None and s.esc_rad_s.shape[1] == airframe.n_rotors:
+            thrust_n = airframe.kn * np.sum(s.esc_rad_s ** 2, axis=1)
+            src = "ESC speeds"
+        elif s.motors is not None and s.motors.shape[1] == airframe.n_rotors:
+            thrust_n = airframe.kn * np.sum((motor_gain * s.motors * airframe.max_speed) ** 2, axis=1)
+            src = f"commanded speeds x motor gain {motor_gain:g}"
+        else:
+            thrust_n = None
+        if thrust_n is not None:
+            mf = fit_mass(s.t_s, thrust_n, s.accel, airborne, dt, g)
+            if mf is not None:
+                half = (mf.ci[1] - mf.ci[0]) / 2.0
+                mass_est = {"value": _num(mf.value), "ci": [_num(v) for v in mf.ci], "source": src,
+                            "identified": bool(math.isfinite(mf.value) and half <= 0.05 * mf.value),
+                            "reason": "" if math.isfinite(mf.value) and half <= 0.05 * mf.value
+                            else "the halves disagree by more than 10 %"}
+        if s.esc_rad_s is not None and s.motors is not None and s.esc_rad_s.shape[1] == s.motors.shape[1]:
+            ml = fit_motor_lag(s.motors, s.esc_rad_s, airframe.max_speed, airborne, dt)
+            v = ml.vehicle
+            motor_tau = {"value": _num(v.time_constant if v.identified else v.best_fit), "identified": v.identified,
+                         "rel_std": _num(v.rel_std), "reason": v.reason, "source": "ESC speeds"}
+    if motor_tau is None:
+        lags = [m for m in models if m.identified["lag"]]
+        motor_tau = ({"value": _num(float(np.median([m.time_constant_s for m in lags]))), "identified": True,
+                      "source": "rates (motor lag plus loop delays)", "reason": ""} if lags else
+                     {"value": None, "identified": False, "source": "rates",
+                      "reason": "; ".join(sorted({m.reasons["lag"] for m in models})) or "not determined"})
+    autopilot_estimate = None
+    if s.hover_estimate is not None and airborne.any():
+        vals = s.hover_estimate[airborne]
+        vals = vals[np.isfinite(vals)]
+        if len(vals):
+            autopilot_estimate = {"hover_thrust": _num(float(np.median(vals))), "source": "hover_thrust_estimate"}
+    if autopilot_estimate is None and s.parameters.get("MOT_THST_HOVER") is not None and s.source == "dataflash":
+        autopilot_estimate = {"hover_thrust": _num(s.parameters["MOT_THST_HOVER"]), "source": "MOT_THST_HOVER"}
+    result = {
+        "log": {"format": s.source, "autopilot": s.autopilot, "vehicle": s.vehicle_type,
+                "rate_hz": _num(s.rate_hz, 4), "duration_s": _num(float(s.t_s[-1] - s.t_s[0]), 5),
+                "airborne_from": s.airborne_source, "notes": notes},
+        "airborne_s": _num(airborne_s, 4),
+        "segments": _segments_json(s.t_s, airborne),
+        "axes": {m.axis: _axis_json(m) for m in models},
+        "hover_thrust": {"value": _num(hv["value"], 4), "ci": [_num(v, 4) for v in hv["ci"]] if hv["ci"] else None,
+                         "identified": hv["identified"], "reason": hv["reason"],
+                         "unit": "N" if absolute_cmd else "normalised"},
+        "inertia": inertia,
+        "mass": mass_est,
+        "kn": _num(kn) if kn is not None else None,
+        "motor_time_constant": motor_tau,
+        "autopilot_estimate": autopilot_estimate,
+        "next_time": suggestions(s.autopilot, models, hv, s.rate_hz),
+    }
+    return Identification(result, models, rates, hover, inertia_fit)
+
+
+def _inertia_json(models: list[AxisModel], scale: float) -> dict | None:
+    if not all(m.identified["inertia"] for m in models):
+        return None
+    return {"value": [_num(m.inertia_kg_m2 * scale) for m in models],
+            "ci": [[_num(v * scale) for v in m.ci["inertia"]] for m in models],
+            "identified": True, "reason": "", "unit": "kg m^2"}
+
