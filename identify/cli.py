@@ -144,10 +144,10 @@ def main(argv=None) -> int:
             result["outputs"] = write_out(args.out, ident, _text(result))
         except OSError as exc:
             return _fail(2, f"--out {args.out}: {exc.strerror or exc}")
-    if args.json:
-        print(json.dumps(result, indent=1, default=str))
-    else:
-        print(_text(result))
+    try:
+        print(json.dumps(result, indent=1, default=str) if args.json else _text(result))
+    except BrokenPipeError:     # the reader (head, a pager) went away: nothing lost, the result was made
+        pass
     return 0
 
 

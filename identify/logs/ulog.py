@@ -11,6 +11,8 @@ arming state of ``vehicle_status``).
 
 from __future__ import annotations
 
+import contextlib
+import io
 import math
 import os
 
@@ -71,14 +73,17 @@ def read_ulog(path: str | os.PathLike) -> LogSamples:
     """The ULog's rate-loop samples; raises UnreadableLog, MissingData or NotMultirotor."""
     from pyulog import ULog
 
+    chatter = io.StringIO()
     try:
-        ulog = ULog(str(path))
+        with contextlib.redirect_stdout(chatter):     # pyulog prints its warnings; they become notes
+            ulog = ULog(str(path))
     except FileNotFoundError:
         raise UnreadableLog(f"{path}: no such file") from None
     except Exception as exc:  # pyulog raises bare Exceptions and struct errors on a broken header
         raise UnreadableLog(f"{path}: not a readable ULog ({type(exc).__name__}: {exc})") from None
     notes = []
-    if getattr(ulog, "file_corruption", False):
+    corrupt = bool(getattr(ulog, "file_corruption", False)) or "corrupt" in chatter.getvalue().lower()
+    if corrupt:
         notes.append("the file is corrupt or truncated: read what could be parsed")
     params = {k: float(v) for k, v in ulog.initial_parameters.items() if isinstance(v, (int, float))}
     vehicle = _vehicle_type(ulog, params)
@@ -100,6 +105,8 @@ def read_ulog(path: str | os.PathLike) -> LogSamples:
         t = _times(controls, t0)
         command = _columns(controls, "control[{}]", 3)
         thrust = controls.data["control[3]"].astype(float)
+    elif corrupt:
+        raise UnreadableLog(f"{path}: corrupt or truncated before the rate controller's data")
     else:
         raise MissingData(f"{path}: no rate-controller output (vehicle_torque_setpoint or actuator_controls_0)")
     order = np.argsort(t, kind="stable")
