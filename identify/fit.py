@@ -100,10 +100,29 @@ def _estimator(dt: float, bandwidth_hz: float) -> ActuatorLagFromRates:
                                 min_time=2.0, gyroscopic=False)
 
 
+WARMUP_S = 2.0           # s of samples fed before each airborne stretch (F's transient: ~0.2 s at 10 Hz)
+
+
+def _near_learning(learn: np.ndarray, dt: float) -> np.ndarray:
+    """The samples within WARMUP_S before a learning sample, and the learning samples: the
+    estimator skips the rest (it learns nothing from them; the jump its filters see at a skipped
+    stretch dies out within the warm-up)."""
+    n = int(WARMUP_S / dt)
+    idx = np.flatnonzero(learn)
+    keep = np.zeros(len(learn), dtype=bool)
+    if len(idx):
+        marks = np.zeros(len(learn) + 1, dtype=np.int64)
+        np.add.at(marks, np.maximum(idx - n, 0), 1)
+        np.add.at(marks, idx + 1, -1)
+        keep = np.cumsum(marks[:-1]) > 0
+    return keep
+
+
 def _run(u: Uniform, learn: np.ndarray, bandwidth_hz: float) -> tuple[AxisFitResult, ...]:
     est = _estimator(u.dt_s, bandwidth_hz)
     update = est.update
-    for w, c, flag in zip(u.gyro.tolist(), u.command.tolist(), learn.tolist()):
+    keep = _near_learning(learn, u.dt_s)
+    for w, c, flag in zip(u.gyro[keep].tolist(), u.command[keep].tolist(), learn[keep].tolist()):
         update(w, c, flag)
     res = est.estimate()
     return tuple(AxisFitResult(a.inertia, a.damping, a.bias, a.lag.best_fit if math.isfinite(a.lag.best_fit)

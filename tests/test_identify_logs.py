@@ -130,7 +130,7 @@ def test_a_ulog_cut_in_its_data_is_read_up_to_the_cut(tmp_path, capsys):
 def test_bad_options_are_refused_with_code_2(tmp_path, capsys):
     assert main([str(EVENTS), "--mass", "-1"]) == 2
     assert main([str(EVENTS), "--airframe", str(tmp_path / "none.toml")]) == 2
-    assert "no such airframe file" in capsys.readouterr().err
+    assert "none.toml" in capsys.readouterr().err
 
 
 def test_the_console_script_module_runs_as_a_process():

@@ -30,6 +30,9 @@ _MAV_TYPE_MULTIROTOR = {2, 3, 4, 13, 14, 15}     # quad, coax, heli, hexa, octo,
 _MAV_TYPE_NAME = {1: "fixed_wing", 10: "rover", 11: "boat", 12: "submarine", 19: "vtol", 20: "vtol",
                   21: "vtol", 22: "vtol", 23: "vtol"}
 _US = 1e-6
+TOPICS = ["vehicle_torque_setpoint", "actuator_controls_0", "vehicle_thrust_setpoint", "vehicle_angular_velocity",
+          "sensor_combined", "vehicle_acceleration", "actuator_motors", "actuator_outputs", "esc_status",
+          "vehicle_land_detected", "vehicle_status", "hover_thrust_estimate", "vehicle_local_position"]
 _RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 
 
@@ -76,7 +79,7 @@ def read_ulog(path: str | os.PathLike) -> LogSamples:
     chatter = io.StringIO()
     try:
         with contextlib.redirect_stdout(chatter):     # pyulog prints its warnings; they become notes
-            ulog = ULog(str(path))
+            ulog = ULog(str(path), TOPICS)        # only the topics used: parsing is most of the cost
     except FileNotFoundError:
         raise UnreadableLog(f"{path}: no such file") from None
     except Exception as exc:  # pyulog raises bare Exceptions and struct errors on a broken header

@@ -1,0 +1,36 @@
+"""arc-identify on a tlog of ARC's own hover (sim + onboard, lockstep): the inertia within 5 %."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+from identify.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+TRUTH = (5.6e-3, 5.6e-3, 8.9e-3)     # sim/vehicles/hummingbird.toml
+MASS = 0.298
+
+
+@pytest.mark.slow
+def test_arc_hover_tlog_gives_the_hummingbird_inertia_and_says_the_lag_needs_a_faster_log(tmp_path, capsys):
+    sys.path.insert(0, str(ROOT / "tests"))
+    from test_report import record_tlog     # the onboard's --tlog of a real two-process flight
+
+    tlog = str(tmp_path / "hover.tlog")
+    record_tlog("hover", tlog, duration=25.0)
+    code = main([tlog, "--airframe", str(ROOT / "sim" / "vehicles" / "hummingbird.toml"), "--mass", str(MASS),
+                 "--json"])
+    assert code == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["log"]["autopilot"] == "arc" and r["log"]["rate_hz"] == pytest.approx(25.0, rel=0.01)
+    inertia = r["inertia"]["value"]
+    for got, want in zip(inertia, TRUTH):
+        assert got == pytest.approx(want, rel=0.05)
+    for a in r["axes"].values():
+        assert a["identified"] and a["r2_holdout"] >= 0.8
+        # 25 Hz telemetry: a 50 ms motor is below three sample periods
+        assert not a["lag_identified"] and "too low for the lag" in a["lag_reason"]
