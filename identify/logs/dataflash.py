@@ -10,6 +10,8 @@ landed); PARM the parameters (MOT_THST_HOVER, MOT_THST_EXPO, FRAME_CLASS/FRAME_T
 
 from __future__ import annotations
 
+import contextlib
+import io
 import math
 import os
 
@@ -27,96 +29,128 @@ _EV_ARMED, _EV_DISARMED, _EV_LANDED, _EV_NOT_LANDED = 10, 11, 18, 28
 _TYPES = ["RATE", "IMU", "RCOU", "ESC", "CTUN", "PARM", "EV", "MSG"]
 
 
+_NUMPY = {"b": "i1", "B": "u1", "M": "u1", "h": "<i2", "H": "<u2", "i": "<i4", "I": "<u4", "f": "<f4", "d": "<f8",
+          "q": "<i8", "Q": "<u8", "g": "<f2", "c": "<i2", "C": "<u2", "e": "<i4", "E": "<u4", "L": "<i4",
+          "n": "S4", "N": "S16", "Z": "S64", "a": "S64"}
+_SCALE = {"c": 0.01, "C": 0.01, "e": 0.01, "E": 0.01, "L": 1e-7}
+
+
+def _records(log, name: str) -> dict[str, np.ndarray] | None:
+    """All records of one type as arrays, decoded with numpy from DFReader's index of offsets and its
+    formats (DFReader's own per-record decoding costs ~100 us a record: a 10-minute log would
+    take a minute)."""
+    mtype = log.name_to_id.get(name)
+    if mtype is None or not log.offsets[mtype]:
+        return None
+    fmt = log.formats[mtype]
+    try:
+        dtype = np.dtype([(c, _NUMPY[f]) for c, f in zip(fmt.columns, fmt.format)])
+    except KeyError:
+        return None
+    size = dtype.itemsize
+    offsets = np.asarray(log.offsets[mtype], dtype=np.int64) + 3
+    buf = np.frombuffer(log.data_map, dtype=np.uint8)
+    offsets = offsets[offsets + size <= len(buf)]          # a record cut by the end of the file
+    if fmt.len - 3 != size or not len(offsets):
+        return None
+    raw = np.ascontiguousarray(buf[offsets[:, None] + np.arange(size)]).view(dtype).ravel()
+    out = {}
+    for c, f in zip(fmt.columns, fmt.format):
+        v = raw[c]
+        out[c] = v.astype(float) * _SCALE[f] if f in _SCALE else v
+    return out
+
+
 def read_dataflash(path: str | os.PathLike) -> LogSamples:
     """The DataFlash log's rate-loop samples; raises UnreadableLog, MissingData or NotMultirotor."""
     from pymavlink import DFReader
 
     if not os.path.exists(path):
         raise UnreadableLog(f"{path}: no such file")
+    chatter = io.StringIO()
     try:
-        log = DFReader.DFReader_binary(str(path), zero_time_base=True)
+        with contextlib.redirect_stderr(chatter):     # DFReader prints what it skips; it becomes a note
+            log = DFReader.DFReader_binary(str(path), zero_time_base=True)
     except Exception as exc:
         raise UnreadableLog(f"{path}: not a readable DataFlash log ({type(exc).__name__}: {exc})") from None
-    rows: dict[str, list] = {k: [] for k in _TYPES}
-    params: dict[str, float] = {}
-    texts = []
+    notes = []
+    if chatter.getvalue().strip():
+        notes.append("DataFlash: " + chatter.getvalue().strip().splitlines()[0])
     try:
-        while True:
-            try:
-                m = log.recv_match(type=_TYPES)
-            except Exception:          # a record cut short at the end of a truncated file
-                break
-            if m is None:
-                break
-            kind = m.get_type()
-            if kind == "PARM":
-                params[m.Name] = float(m.Value)
-            elif kind == "MSG":
-                texts.append(str(m.Message))
-            elif kind == "IMU" and getattr(m, "I", 0) != 0:
-                continue
-            else:
-                rows[kind].append(m)
+        rows = {k: _records(log, k) for k in _TYPES}
     finally:
         try:
             log.filehandle.close()
         except Exception:
             pass
-    text = " ".join(texts)
+    params: dict[str, float] = {}
+    if rows["PARM"] is not None:
+        for n, v in zip(rows["PARM"]["Name"], rows["PARM"]["Value"]):
+            params[n.split(b"\0")[0].decode(errors="replace")] = float(v)
+    text = " ".join(m.split(b"\0")[0].decode(errors="replace") for m in rows["MSG"]["Message"]) \
+        if rows["MSG"] is not None else ""
     if "ArduPlane" in text and not params.get("Q_ENABLE"):
         raise NotMultirotor(f"{path}: an ArduPlane log: arc-identify models multirotors only")
-    if "Rover" in text or "ArduRover" in text or "ArduSub" in text:
+    if "Rover" in text or "ArduSub" in text:
         raise NotMultirotor(f"{path}: a {'rover' if 'Rover' in text else 'submarine'} log: "
                             "arc-identify models multirotors only")
-    if not rows["RATE"]:
+    rate = rows["RATE"]
+    if rate is None or len(rate["TimeUS"]) < 2:
+        if log.data_len and not any(rows.values()):
+            raise UnreadableLog(f"{path}: no complete DataFlash record (truncated or not a DataFlash log)")
         raise MissingData(f"{path}: no RATE records (the rate controller's output): "
                           "set LOG_BITMASK with ATTITUDE_FAST")
-
-    def us(ms):
-        return np.array([m.TimeUS for m in ms], dtype=float) * 1e-6
-
-    rate = rows["RATE"]
-    t = us(rate)
+    t = rate["TimeUS"].astype(float) * 1e-6
     order = np.argsort(t, kind="stable")
-    rate = [rate[i] for i in order]
     t = t[order]
     keep = np.concatenate(([True], np.diff(t) > 0.0))
-    rate = [m for m, k in zip(rate, keep) if k]
+    sel = order[keep]
     t = t[keep]
-    gyro = np.array([[m.R, m.P, m.Y] for m in rate], dtype=float) * _DEG
-    command = np.array([[m.ROut, m.POut, m.YOut] for m in rate], dtype=float)
-    thrust = np.array([getattr(m, "AOut", math.nan) for m in rate], dtype=float)
-    if rows["CTUN"]:
-        tc = us(rows["CTUN"])
-        tho = interp_columns(tc, np.array([m.ThO for m in rows["CTUN"]], dtype=float), t)
+
+    def col(r, *names):
+        return np.column_stack([r[n].astype(float)[sel] for n in names])
+
+    gyro = col(rate, "R", "P", "Y") * _DEG
+    command = col(rate, "ROut", "POut", "YOut")
+    thrust = col(rate, "AOut")[:, 0] if "AOut" in rate else np.full(len(t), np.nan)
+
+    def us(r):
+        return r["TimeUS"].astype(float) * 1e-6
+
+    ctun = rows["CTUN"]
+    if ctun is not None and "ThO" in ctun:
+        tho = interp_columns(us(ctun), ctun["ThO"].astype(float), t)
         thrust = np.where(np.isfinite(tho), tho, thrust)
     accel = np.full((len(t), 3), np.nan)
-    if rows["IMU"]:
-        ti = us(rows["IMU"])
-        accel = interp_columns(ti, np.array([[m.AccX, m.AccY, m.AccZ] for m in rows["IMU"]], dtype=float), t)
+    imu = rows["IMU"]
+    if imu is not None:
+        first = imu["I"] == 0 if "I" in imu else np.ones(len(imu["TimeUS"]), bool)
+        ti = us(imu)[first]
+        o = np.argsort(ti, kind="stable")
+        accel = interp_columns(ti[o], np.column_stack([imu[k][first][o].astype(float) for k in ("AccX", "AccY", "AccZ")]), t)
     motors = None
-    if rows["RCOU"]:
-        n = _motor_count(params)
-        pwm = np.array([[getattr(m, f"C{i}", 0) for i in range(1, n + 1)] for m in rows["RCOU"]], dtype=float)
+    n_mot = _motor_count(params)
+    rcou = rows["RCOU"]
+    if rcou is not None:
+        pwm = np.column_stack([rcou.get(f"C{i}", np.zeros(len(rcou["TimeUS"]))).astype(float)
+                               for i in range(1, n_mot + 1)])
         lo = params.get("MOT_PWM_MIN", 0.0) or 1000.0
         hi = params.get("MOT_PWM_MAX", 0.0) or 2000.0
-        motors = hold(us(rows["RCOU"]), np.clip((pwm - lo) / (hi - lo), 0.0, 1.0), t)
+        motors = hold(us(rcou), np.clip((pwm - lo) / (hi - lo), 0.0, 1.0), t)
     esc = None
-    if rows["ESC"]:
-        n = _motor_count(params)
-        te = us(rows["ESC"])
-        inst = np.array([m.Instance for m in rows["ESC"]], dtype=int)
-        rpm = np.array([m.RPM for m in rows["ESC"]], dtype=float)
-        esc = np.full((len(t), n), np.nan)
-        for i in range(n):
-            sel = inst == i
-            if sel.any():
-                esc[:, i] = place_sparse(te[sel], np.abs(rpm[sel]) * _RPM_TO_RAD_S, t)
+    er = rows["ESC"]
+    if er is not None:
+        te, inst, rpm = us(er), er["Instance"].astype(int), er["RPM"].astype(float)
+        esc = np.full((len(t), n_mot), np.nan)
+        for i in range(n_mot):
+            s_ = inst == i
+            if s_.any():
+                esc[:, i] = place_sparse(te[s_], np.abs(rpm[s_]) * _RPM_TO_RAD_S, t)
     airborne = np.ones(len(t), dtype=bool)
     source = "derived"
-    if rows["EV"]:
-        tev = us(rows["EV"])
-        ids = np.array([m.Id for m in rows["EV"]], dtype=int)
+    ev = rows["EV"]
+    if ev is not None:
+        tev, ids = us(ev), ev["Id"].astype(int)
         armed = _event_state(tev, ids, _EV_ARMED, _EV_DISARMED, t)
         flying = _event_state(tev, ids, _EV_NOT_LANDED, _EV_LANDED, t)
         if (ids == _EV_NOT_LANDED).any():
@@ -125,9 +159,8 @@ def read_dataflash(path: str | os.PathLike) -> LogSamples:
         elif (ids == _EV_ARMED).any():
             airborne = armed
     hover = None
-    if rows["CTUN"] and hasattr(rows["CTUN"][0], "ThH"):
-        hover = hold(us(rows["CTUN"]), np.array([m.ThH for m in rows["CTUN"]], dtype=float), t)
-    notes = []
+    if ctun is not None and "ThH" in ctun:
+        hover = hold(us(ctun), ctun["ThH"].astype(float), t)
     if params.get("MOT_THST_EXPO", 0.0):
         notes.append(f"MOT_THST_EXPO = {params['MOT_THST_EXPO']:g}: the hover throttle assumes a thrust linear "
                      "in the throttle")

@@ -28,6 +28,7 @@ _MULTIROTOR = {2, 3, 4, 13, 14, 15}
 _TYPE_NAME = {1: "fixed_wing", 10: "rover", 11: "boat", 12: "submarine", 19: "vtol", 20: "vtol", 21: "vtol",
               22: "vtol", 23: "vtol"}
 _MAV_STATE_ACTIVE = 4
+_AUTOPILOT = {3: "ardupilot", 12: "px4"}      # MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4
 _LANDED_ON_GROUND = 1
 _RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 G = 9.80665
@@ -80,7 +81,7 @@ def read_tlog(path: str | os.PathLike) -> LogSamples:
                 if vehicle_sys is None:
                     vehicle_sys = msg.get_srcSystem()
                 if msg.get_srcSystem() == vehicle_sys:
-                    heartbeats.append((msg._timestamp, msg.type, msg.system_status, msg.base_mode))
+                    heartbeats.append((msg._timestamp, msg.type, msg.system_status, msg.autopilot))
                 continue
             if vehicle_sys is not None and msg.get_srcSystem() != vehicle_sys:
                 continue
@@ -117,7 +118,8 @@ def read_tlog(path: str | os.PathLike) -> LogSamples:
         keep = np.concatenate(([True], np.diff(t) > 0.0))
         return t[keep], v[keep]
 
-    autopilot = "unknown"
+    pilots = [h[3] for h in heartbeats]
+    autopilot = _AUTOPILOT.get(int(np.bincount(pilots).argmax()), "unknown") if pilots else "unknown"
     if "ARC_RATE_LOOP" in rows:
         autopilot = "arc"
         t, rl = series("ARC_RATE_LOOP", lambda m: list(m.rate_meas) + list(m.torque) + [m.thrust])

@@ -1,0 +1,70 @@
+"""Positive cases with a known truth: a flight of known effectiveness, lag, damping and hover
+thrust (tests/identify_flight.py), recorded as a tlog and as a DataFlash log at 250 and 50 Hz."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+import identify_flight as flight  # tests/identify_flight.py (pytest puts tests/ on sys.path)
+from identify.cli import main
+
+SECONDS = 20.0
+
+
+def identify(path, capsys):
+    assert main([str(path), "--json"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+@pytest.mark.parametrize("fmt", ["tlog", "bin"])
+def test_250_hz_log_gives_effectiveness_lag_damping_and_hover(tmp_path, capsys, fmt):
+    path = tmp_path / f"flight.{fmt}"
+    (flight.write_tlog if fmt == "tlog" else flight.write_dataflash)(path, 250.0, SECONDS)
+    r = identify(path, capsys)
+    assert r["log"]["format"] == ("tlog" if fmt == "tlog" else "dataflash")
+    assert r["log"]["autopilot"] == ("px4" if fmt == "tlog" else "ardupilot")
+    for name, b, d in zip(("roll", "pitch", "yaw"), flight.EFFECTIVENESS, flight.DAMPING):
+        a = r["axes"][name]
+        assert a["identified"], a["reason"]
+        assert a["effectiveness"] == pytest.approx(b, rel=0.03)
+        lo, hi = a["effectiveness_ci"]
+        assert lo < a["effectiveness"] < hi and (hi - lo) < 0.1 * b
+        assert a["r2_holdout"] >= 0.9
+        assert a["lag_identified"] and a["lag_s"] == pytest.approx(flight.TIME_CONSTANT, rel=0.3)
+        assert a["damping"] == pytest.approx(d, rel=0.2)
+    assert r["hover_thrust"]["identified"]
+    assert r["hover_thrust"]["value"] == pytest.approx(flight.HOVER, rel=0.01)
+    assert r["motor_time_constant"]["value"] == pytest.approx(flight.TIME_CONSTANT, rel=0.3)
+
+
+@pytest.mark.parametrize("fmt", ["tlog", "bin"])
+def test_50_hz_log_gives_the_effectiveness_and_says_the_lag_needs_a_faster_log(tmp_path, capsys, fmt):
+    path = tmp_path / f"flight50.{fmt}"
+    (flight.write_tlog if fmt == "tlog" else flight.write_dataflash)(path, 50.0, SECONDS)
+    r = identify(path, capsys)
+    assert r["log"]["rate_hz"] == pytest.approx(50.0, rel=0.01)
+    for name, b in zip(("roll", "pitch", "yaw"), flight.EFFECTIVENESS):
+        a = r["axes"][name]
+        assert a["identified"] and a["effectiveness"] == pytest.approx(b, rel=0.10)
+        assert not a["lag_identified"] and a["lag_s"] is None and "too low for the lag" in a["lag_reason"]
+    assert any("log faster" in s for s in r["next_time"])
+
+
+def test_a_dataflash_log_without_events_is_segmented_from_thrust_and_acceleration(tmp_path, capsys):
+    path = tmp_path / "noev.bin"
+    flight.write_dataflash(path, 250.0, SECONDS, events=False)
+    r = identify(path, capsys)
+    assert r["log"]["airborne_from"] == "derived"
+    assert r["airborne_s"] == pytest.approx(SECONDS - 0.6, abs=0.2)    # the 0.3 s edges are trimmed
+    assert r["axes"]["roll"]["identified"]
+
+
+def test_a_dataflash_log_cut_mid_record_is_read_up_to_the_cut(tmp_path, capsys):
+    path = tmp_path / "cut.bin"
+    flight.write_dataflash(path, 250.0, SECONDS)
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2 + 7])
+    r = identify(path, capsys)
+    assert r["log"]["duration_s"] == pytest.approx(SECONDS / 2, rel=0.05)
