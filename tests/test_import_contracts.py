@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("onboard", "sim", "protocol", "groundstation", "harness")
+PACKAGES = ("onboard", "sim", "protocol", "groundstation", "harness", "identify")
 LINT_IMPORTS = Path(sys.executable).parent / "lint-imports"
 
 
@@ -40,7 +40,7 @@ def add_import(path: Path, line: str) -> None:
 def test_the_import_contracts_hold():
     done = lint_imports(ROOT)
     assert done.returncode == 0, done.stdout + done.stderr
-    assert "5 kept, 0 broken" in done.output
+    assert "6 kept, 0 broken" in done.output
 
 
 def test_sim_importing_onboard_breaks_the_contract_naming_the_import(tmp_path):
@@ -53,6 +53,16 @@ def test_sim_importing_onboard_breaks_the_contract_naming_the_import(tmp_path):
     assert "sim never imports onboard BROKEN" in done.output
     assert "sim is not allowed to import onboard: - sim.vehicle -> onboard (l." in done.output
     assert "onboard never imports sim or harness KEPT" in done.output
+
+
+def test_log_identification_importing_the_plant_breaks_its_contract(tmp_path):
+    # GIVEN a copy of the tree whose log fit reaches into the simulator
+    tree = copy_tree(tmp_path)
+    add_import(tree / "identify" / "fit.py", "import sim.vehicle")
+    done = lint_imports(tree)
+    assert done.returncode != 0
+    assert "never the plant, the harness or the ground station BROKEN" in done.output
+    assert "identify is not allowed to import sim: - identify.fit -> sim.vehicle (l." in done.output
 
 
 def test_control_code_importing_time_breaks_the_contract(tmp_path):
