@@ -18,7 +18,7 @@ Absolute inertia, two ways:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -178,6 +178,13 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
                       "source": "rates (motor lag plus loop delays)", "reason": ""} if lags else
                      {"value": None, "identified": False, "source": "rates",
                       "reason": "; ".join(sorted({m.reasons["lag"] for m in models})) or "not determined"})
+    if inertia is not None and inertia_models is not None:
+        # the models the gain design sees carry the absolute inertia where it was identified
+        scale = inertia.get("scale", 1.0)
+        models = [replace(m, inertia_kg_m2=im.inertia_kg_m2 * scale,
+                          identified={**m.identified, "inertia": True}, reasons={**m.reasons, "inertia": ""},
+                          ci={**m.ci, "inertia": tuple(v * scale for v in im.ci["inertia"])})
+                  for m, im in zip(models, inertia_models)]
     autopilot_estimate = None
     if s.hover_estimate is not None and airborne.any():
         vals = s.hover_estimate[airborne]
@@ -209,7 +216,7 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
 def _inertia_json(models: list[AxisModel], scale: float) -> dict | None:
     if not all(m.identified["inertia"] for m in models):
         return None
-    return {"value": [_num(m.inertia_kg_m2 * scale) for m in models],
+    return {"value": [_num(m.inertia_kg_m2 * scale) for m in models], "scale": scale,
             "ci": [[_num(v * scale) for v in m.ci["inertia"]] for m in models],
             "identified": True, "reason": "", "unit": "kg m^2"}
 
