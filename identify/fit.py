@@ -257,11 +257,11 @@ class HoverFit:
 
 def _specific_force_rls(thrust: np.ndarray, accel: np.ndarray, mask: np.ndarray, dt: float):
     """MassEstimator in its specific-force form (y = -f_z = theta T): theta and its running value."""
-    est = MassEstimator(kn=1.0, mode=MassMode.SPECIFIC_FORCE, initial_mass=1.0, P0=1e6, R=1.0, dt=dt,
+    est = MassEstimator(kn=1.0, mode=MassMode.SPECIFIC_FORCE, initial_mass=1.0, P0=1e6, R=1.0, dt=dt * _hover_stride(dt),
                         mass_min=0.0, mass_max=math.inf)
     trace = np.full(len(thrust), np.nan)
     ok = mask & np.isfinite(thrust) & np.isfinite(accel).all(axis=1) & (thrust > 0.0)
-    idx = np.flatnonzero(ok)
+    idx = np.flatnonzero(ok)[::_hover_stride(dt)]
     th = thrust[idx].tolist()
     acc = accel[idx].tolist()
     upd = est.update_thrust
@@ -271,6 +271,14 @@ def _specific_force_rls(thrust: np.ndarray, accel: np.ndarray, mask: np.ndarray,
         vals.append(est.theta)
     trace[idx] = vals
     return est.theta, len(idx), trace, idx
+
+
+HOVER_RATE_HZ = 50.0     # the thrust/accelerometer RLS sees at most this rate: vertical dynamics are slow
+
+
+def _hover_stride(dt: float) -> int:
+    """Every k-th sample for the hover and mass RLS (a 250 Hz log: every 5th)."""
+    return max(1, int(round(1.0 / (dt * HOVER_RATE_HZ)))) if dt > 0 else 1
 
 
 def _hover_like(thrust, accel, airborne, g=9.80665):
@@ -296,7 +304,7 @@ def fit_hover_thrust(t_s, thrust, accel, airborne, dt, g=9.80665) -> HoverFit | 
     fz = -accel[mask, 2]
     u = thrust[mask]
     res = u - value * fz / g
-    n_eff = max(1.0, mask.sum() * dt / 0.1)
+    n_eff = max(1.0, mask.sum() * dt / 0.1)     # one independent sample per 0.1 s
     stat = Z95 * float(np.std(res)) / math.sqrt(n_eff)
     half_spread = abs(h[0] - h[1]) / 2.0 if all(map(math.isfinite, h)) else math.inf
     w = max(stat, half_spread)
@@ -311,9 +319,9 @@ def fit_hover_form(t_s, thrust, tilt_cos, airborne, dt, g=9.80665) -> HoverFit |
         return None
 
     def run(m):
-        est = MassEstimator(kn=1.0, mode=MassMode.HOVER, initial_mass=1.0, P0=1e6, R=1.0, dt=dt,
+        est = MassEstimator(kn=1.0, mode=MassMode.HOVER, initial_mass=1.0, P0=1e6, R=1.0, dt=dt * _hover_stride(dt),
                             mass_min=0.0, mass_max=math.inf)
-        idx = np.flatnonzero(m)
+        idx = np.flatnonzero(m)[::_hover_stride(dt)]
         trace = np.full(len(thrust), np.nan)
         vals = []
         for T, c in zip(thrust[idx].tolist(), tilt_cos[idx].tolist()):
