@@ -17,6 +17,7 @@ DAMPING = (2.0, 2.0, 1.0)              # 1/s
 BIAS = (0.5, -0.3, 0.1)                # rad/s^2
 TIME_CONSTANT = 0.03                   # s
 HOVER = 0.45
+AMPLITUDE = (0.6, 0.6, 0.15)           # rad/s per sine of the reference (yaw: a quad's yaw authority is small)
 
 
 @functools.lru_cache(maxsize=4)
@@ -30,7 +31,7 @@ def fly(seconds: float = 30.0, seed: int = 1):
     ref = np.zeros((n, 3))
     for a in range(3):
         for k, f in enumerate(freqs):
-            ref[:, a] += 0.6 / (1 + k) ** 0.5 * np.sin(2 * math.pi * f * t + 1.7 * a + k)
+            ref[:, a] += AMPLITUDE[a] / (1 + k) ** 0.5 * np.sin(2 * math.pi * f * t + 1.7 * a + k)
     kp = [15.0 / b for b in EFFECTIVENESS]
     w = [0.0, 0.0, 0.0]
     lag = [0.0, 0.0, 0.0]
@@ -53,15 +54,31 @@ def fly(seconds: float = 30.0, seed: int = 1):
     return t, gyro, cmd, thrust, accel
 
 
+MASS = 0.298                           # kg, with the Hummingbird's airframe (motor outputs)
+INERTIA = (5.6e-3, 5.6e-3, 8.9e-3)     # kg m^2: the torque per unit command is b J
+
+
+def motor_outputs(cmd: np.ndarray, thrust: np.ndarray, airframe) -> np.ndarray:
+    """The outputs (speed / max_speed) that give torque b J u and thrust m g u / u_hover (the
+    commanded torque, before the motors' lag) on ``airframe`` (onboard.airframe.Airframe)."""
+    from onboard.control.allocation import effectiveness_matrix
+
+    B = effectiveness_matrix(airframe)
+    wrench = np.column_stack([cmd * np.array(EFFECTIVENESS) * np.array(INERTIA), MASS * G * thrust / HOVER])
+    forces = np.clip(np.linalg.solve(B, wrench.T).T, 1e-4, None)
+    return np.sqrt(forces / airframe.kn) / airframe.max_speed
+
+
 def _every(rate_hz: float):
     return int(round(1000.0 / rate_hz))
 
 
-def write_tlog(path, rate_hz: float, seconds: float = 30.0):
+def write_tlog(path, rate_hz: float, seconds: float = 30.0, airframe=None):
     from protocol.dialect import mavlink
     from protocol.tlog import TlogWriter
 
     t, gyro, cmd, thrust, accel = fly(seconds)
+    motors = motor_outputs(cmd, thrust, airframe) if airframe is not None else None
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     step = _every(rate_hz)
     t0 = 1_700_000_000_000_000
@@ -75,6 +92,9 @@ def write_tlog(path, rate_hz: float, seconds: float = 30.0):
             w.write(mav.highres_imu_encode(t_us, *accel[k], *gyro[k], 0, 0, 0, 0, 0, 0, 20.0, 0x3F).pack(mav), t0 + t_us)
             w.write(mav.actuator_control_target_encode(t_us, 0, list(cmd[k]) + [thrust[k], 0, 0, 0, 0]).pack(mav),
                     t0 + t_us)
+            if motors is not None:
+                pwm = [int(round(1000 + 1000 * m)) for m in motors[k]] + [0] * 4
+                w.write(mav.servo_output_raw_encode(t_us & 0xFFFFFFFF, 0, *pwm).pack(mav), t0 + t_us)
 
 
 # ------------------------------------------------------------------ DataFlash

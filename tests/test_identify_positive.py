@@ -4,12 +4,14 @@ thrust (tests/identify_flight.py), recorded as a tlog and as a DataFlash log at 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
 import identify_flight as flight  # tests/identify_flight.py (pytest puts tests/ on sys.path)
 from identify.cli import main
 
+ROOT = Path(__file__).resolve().parents[1]
 SECONDS = 20.0
 
 
@@ -68,3 +70,18 @@ def test_a_dataflash_log_cut_mid_record_is_read_up_to_the_cut(tmp_path, capsys):
     path.write_bytes(data[: len(data) // 2 + 7])
     r = identify(path, capsys)
     assert r["log"]["duration_s"] == pytest.approx(SECONDS / 2, rel=0.05)
+
+
+def test_with_the_airframe_and_the_mass_the_inertia_in_kg_m2(tmp_path, capsys):
+    from onboard.airframe import load_airframe
+
+    vehicle = ROOT / "sim" / "vehicles" / "hummingbird.toml"
+    path = tmp_path / "motors.tlog"
+    flight.write_tlog(path, 250.0, SECONDS, airframe=load_airframe(vehicle))
+    assert main([str(path), "--airframe", str(vehicle), "--mass", str(flight.MASS), "--motor-gain", "1", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    for got, want, ci in zip(r["inertia"]["value"], flight.INERTIA, r["inertia"]["ci"]):
+        assert got == pytest.approx(want, rel=0.05) and ci[0] < got < ci[1]
+    # kn calibrated from the mass; the mass back from the airframe's kn and the commanded speeds
+    assert r["kn"] == pytest.approx(8.3929e-6, rel=0.02)
+    assert r["mass"]["value"] == pytest.approx(flight.MASS, rel=0.02)
