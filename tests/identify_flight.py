@@ -107,7 +107,7 @@ def _fmt_record(msg_id, name, fmt, columns):
                        columns.encode())
 
 
-_CHAR = {"Q": "Q", "f": "f", "B": "B", "N": "16s", "Z": "64s", "n": "4s"}
+_CHAR = {"Q": "Q", "f": "f", "B": "B", "N": "16s", "Z": "64s", "n": "4s", "I": "I", "H": "H"}
 
 
 def _record(msg_id, fmt, *values):
@@ -125,8 +125,11 @@ def write_dataflash(path, rate_hz: float, seconds: float = 30.0, events: bool = 
            _fmt_record(131, "EV", "QB", "TimeUS,Id"),
            _fmt_record(132, "RATE", "Qffffffffffff", "TimeUS,RDes,R,ROut,PDes,P,POut,YDes,Y,YOut,ADes,A,AOut"),
            _fmt_record(133, "IMU", "QBffffff", "TimeUS,I,GyrX,GyrY,GyrZ,AccX,AccY,AccZ"),
-           _fmt_record(134, "CTUN", "Qff", "TimeUS,ThO,ThH")]
+           _fmt_record(134, "CTUN", "Qff", "TimeUS,ThO,ThH"),
+           _fmt_record(135, "GPS", "QBBIH", "TimeUS,I,Status,GMS,GWk")]
     out.append(_record(130, "QZ", 1, "ArduCopter V4.5.0"))
+    # a GPS time as a real log has: without one DFReader parses every record to find a clock
+    out.append(_record(135, "QBBIH", 500, 0, 3, 345_600_000, 2300))
     for name, value in (("FRAME_CLASS", 1.0), ("MOT_THST_HOVER", HOVER), ("MOT_THST_EXPO", 0.0)):
         out.append(_record(129, "QNf", 2, name, value))
     if events:
