@@ -5,54 +5,13 @@ tlog (HIGHRES_IMU, ACTUATOR_CONTROL_TARGET) and as a DataFlash log (RATE, IMU, C
 
 from __future__ import annotations
 
-import functools
 import math
 import struct
 
 import numpy as np
 
-G = 9.80665
-EFFECTIVENESS = (200.0, 170.0, 60.0)   # rad/s^2 per unit command
-DAMPING = (2.0, 2.0, 1.0)              # 1/s
-BIAS = (0.5, -0.3, 0.1)                # rad/s^2
-TIME_CONSTANT = 0.03                   # s
-HOVER = 0.45
-AMPLITUDE = (0.6, 0.6, 0.15)           # rad/s per sine of the reference (yaw: a quad's yaw authority is small)
-
-
-@functools.lru_cache(maxsize=4)
-def fly(seconds: float = 30.0, seed: int = 1):
-    """(t, gyro, command, thrust, accel) at 1 kHz."""
-    rng = np.random.default_rng(seed)
-    dt = 0.001
-    n = int(seconds / dt)
-    t = np.arange(n) * dt
-    freqs = (0.5, 1.1, 2.3, 3.7, 6.1)
-    ref = np.zeros((n, 3))
-    for a in range(3):
-        for k, f in enumerate(freqs):
-            ref[:, a] += AMPLITUDE[a] / (1 + k) ** 0.5 * np.sin(2 * math.pi * f * t + 1.7 * a + k)
-    kp = [15.0 / b for b in EFFECTIVENESS]
-    w = [0.0, 0.0, 0.0]
-    lag = [0.0, 0.0, 0.0]
-    e = math.exp(-dt / TIME_CONSTANT)
-    gyro = np.zeros((n, 3))
-    cmd = np.zeros((n, 3))
-    noise = rng.normal(0.0, 0.01, (n, 3))
-    for k in range(n):
-        for a in range(3):
-            meas = w[a] + noise[k, a]
-            u = kp[a] * (ref[k, a] - meas) + BIAS[a] / EFFECTIVENESS[a]
-            u = max(-1.0, min(1.0, u))
-            gyro[k, a] = meas
-            cmd[k, a] = u
-            lag[a] = e * lag[a] + (1.0 - e) * u       # held over the step (ZOH)
-            w[a] += dt * (EFFECTIVENESS[a] * lag[a] - DAMPING[a] * w[a] - BIAS[a])
-    thrust = HOVER * (1.0 + 0.05 * np.sin(2 * math.pi * 0.3 * t)) + rng.normal(0.0, 0.002, n)
-    accel = np.column_stack([rng.normal(0, 0.2, n), rng.normal(0, 0.2, n),
-                             -G * thrust / HOVER + rng.normal(0.0, 0.3, n)])
-    return t, gyro, cmd, thrust, accel
-
+from harness.bench.identify import AMPLITUDE, BIAS, DAMPING, EFFECTIVENESS, G, HOVER, TIME_CONSTANT  # noqa: F401
+from harness.bench.identify import known_flight as fly
 
 MASS = 0.298                           # kg, with the Hummingbird's airframe (motor outputs)
 INERTIA = (5.6e-3, 5.6e-3, 8.9e-3)     # kg m^2: the torque per unit command is b J
