@@ -132,6 +132,8 @@ def main(argv=None) -> int:
     from identify.pipeline import identify_samples
     try:
         ident = identify_samples(samples, airframe=airframe, mass=args.mass, motor_gain=motor_gain)
+    except LogError as exc:
+        return _fail(exc.exit_code, f"{args.log}: {exc}")
     except Exception as exc:  # never a traceback: one line, exit code 1
         return _fail(1, f"{args.log}: identification failed ({type(exc).__name__}: {exc})")
     result = ident.result

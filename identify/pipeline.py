@@ -22,6 +22,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from identify.logs.common import MissingData
 from identify.fit import G_DEFAULT, HoverFit, RatesFit, fit_hover_thrust, fit_hover_form, fit_mass, \
     fit_motor_lag, fit_rates, kn_from_hover, resample
 from identify.model import AxisModel, LogSamples
@@ -95,6 +96,14 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
     the motors' K (speed reached per speed commanded; the vehicle file's [motors] gain)."""
     dt = 1.0 / s.rate_hz if s.rate_hz > 0 else math.nan
     notes = list(s.notes)
+    rotors = km = None
+    if airframe is not None:
+        rotors, km = airframe.rotors, airframe.km
+    elif s.parameters and px4_geometry(s.parameters):
+        rotors = px4_geometry(s.parameters)
+        km = abs(s.parameters.get("CA_ROTOR0_KM", 0.05))
+    if not np.isfinite(s.command).any():
+        s = _command_from_motors(s, airframe, rotors, km)
     airborne = refine_airborne(s.t_s, s.thrust, s.accel, s.airborne) if np.isfinite(s.accel).any() else (
         s.airborne & (np.nan_to_num(s.thrust) > 0.0))
     u = resample(s.t_s, s.gyro, s.command, airborne, s.rate_hz) if len(s.t_s) > 10 and s.rate_hz > 0 else None
@@ -113,12 +122,6 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
 
     inertia = kn = mass_est = motor_tau = None
     inertia_fit = inertia_models = None
-    rotors = km = None
-    if airframe is not None:
-        rotors, km = airframe.rotors, airframe.km
-    elif s.parameters and px4_geometry(s.parameters):
-        rotors = px4_geometry(s.parameters)
-        km = abs(s.parameters.get("CA_ROTOR0_KM", 0.05))
     if mass is not None and rates is not None:
         if absolute_cmd and hover is not None and hv["identified"]:
             scale = mass * g / hover.value            # true weight / the onboard's hover thrust (N)
@@ -211,6 +214,25 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
         "next_time": suggestions(s.autopilot, models, hv, s.rate_hz),
     }
     return Identification(result, models, rates, hover, inertia_fit)
+
+
+def _command_from_motors(s: LogSamples, airframe, rotors, km) -> LogSamples:
+    """A log without a torque command: the torque of the motor outputs. With an airframe (outputs
+    are speed / max_speed) in N m, B kn (u n_max)^2; else per unit rotor thrust, B s(u) with the
+    autopilot's thrust curve s(u) = (1 - f) u + f u^2 (f = THR_MDL_FAC or MOT_THST_EXPO). The
+    collective command is the mean output."""
+    if s.motors is None:
+        raise MissingData("the log has neither a torque command nor motor outputs")
+    if rotors is None or len(rotors) != s.motors.shape[1]:
+        raise MissingData(f"the log has no torque command: it is rebuilt from its {s.motors.shape[1]} motor outputs "
+                          "with the rotor geometry: give --airframe FILE with as many rotors")
+    u = np.nan_to_num(s.motors)
+    if airframe is not None:
+        per_rotor = airframe.kn * (u * airframe.max_speed) ** 2
+    else:
+        f = s.parameters.get("THR_MDL_FAC", s.parameters.get("MOT_THST_EXPO", 0.0))
+        per_rotor = (1.0 - f) * u + f * u * u
+    return replace(s, command=(_torque_matrix(rotors, km) @ per_rotor.T).T, thrust=u.mean(axis=1))
 
 
 def _inertia_json(models: list[AxisModel], scale: float) -> dict | None:

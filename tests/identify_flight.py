@@ -32,12 +32,25 @@ def _every(rate_hz: float):
     return int(round(1000.0 / rate_hz))
 
 
-def write_tlog(path, rate_hz: float, seconds: float = 30.0, airframe=None):
+def esc_speeds(motors: np.ndarray, max_speed: float, dt: float = 0.001) -> np.ndarray:
+    """The rotor speeds (rad/s) the motors reach: each output through the PT1 of TIME_CONSTANT."""
+    e = math.exp(-dt / TIME_CONSTANT)
+    out = np.empty_like(motors)
+    y = motors[0] * max_speed
+    for k in range(len(motors)):
+        out[k] = y
+        y = e * y + (1.0 - e) * motors[k] * max_speed
+    return out
+
+
+def write_tlog(path, rate_hz: float, seconds: float = 30.0, airframe=None, torque_command: bool = True,
+               esc: bool = False):
     from protocol.dialect import mavlink
     from protocol.tlog import TlogWriter
 
     t, gyro, cmd, thrust, accel = fly(seconds)
     motors = motor_outputs(cmd, thrust, airframe) if airframe is not None else None
+    speeds = esc_speeds(motors, airframe.max_speed) if esc and motors is not None else None
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     step = _every(rate_hz)
     t0 = 1_700_000_000_000_000
@@ -49,8 +62,12 @@ def write_tlog(path, rate_hz: float, seconds: float = 30.0, airframe=None):
                         t0 + t_us)
                 w.write(mav.extended_sys_state_encode(0, mavlink.MAV_LANDED_STATE_IN_AIR).pack(mav), t0 + t_us)
             w.write(mav.highres_imu_encode(t_us, *accel[k], *gyro[k], 0, 0, 0, 0, 0, 0, 20.0, 0x3F).pack(mav), t0 + t_us)
-            w.write(mav.actuator_control_target_encode(t_us, 0, list(cmd[k]) + [thrust[k], 0, 0, 0, 0]).pack(mav),
-                    t0 + t_us)
+            if torque_command:
+                w.write(mav.actuator_control_target_encode(t_us, 0, list(cmd[k]) + [thrust[k], 0, 0, 0, 0])
+                        .pack(mav), t0 + t_us)
+            if speeds is not None:
+                rpm = [int(round(n * 60.0 / (2.0 * math.pi))) for n in speeds[k]]
+                w.write(mav.esc_status_encode(0, t_us, rpm, [0.0] * 4, [0.0] * 4).pack(mav), t0 + t_us)
             if motors is not None:
                 pwm = [int(round(1000 + 1000 * m)) for m in motors[k]] + [0] * 4
                 w.write(mav.servo_output_raw_encode(t_us & 0xFFFFFFFF, 0, *pwm).pack(mav), t0 + t_us)

@@ -85,3 +85,24 @@ def test_with_the_airframe_and_the_mass_the_inertia_in_kg_m2(tmp_path, capsys):
     # kn calibrated from the mass; the mass back from the airframe's kn and the commanded speeds
     assert r["kn"] == pytest.approx(8.3929e-6, rel=0.02)
     assert r["mass"]["value"] == pytest.approx(flight.MASS, rel=0.02)
+
+
+def test_a_tlog_with_only_motor_outputs_and_esc_speeds(tmp_path, capsys):
+    # an autopilot's tlog: HIGHRES_IMU, SERVO_OUTPUT_RAW, ESC_STATUS, no torque command
+    from onboard.airframe import load_airframe
+
+    vehicle = ROOT / "sim" / "vehicles" / "hummingbird.toml"
+    path = tmp_path / "outputs.tlog"
+    flight.write_tlog(path, 250.0, SECONDS, airframe=load_airframe(vehicle), torque_command=False, esc=True)
+    assert main([str(path), "--json"]) == 3
+    assert "give --airframe FILE" in capsys.readouterr().err
+    assert main([str(path), "--airframe", str(vehicle), "--mass", str(flight.MASS), "--motor-gain", "1", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    # the command rebuilt in N m from the outputs: the effectiveness is 1 / J
+    for name, j in zip(("roll", "pitch", "yaw"), flight.INERTIA):
+        assert r["axes"][name]["identified"]
+        assert r["axes"][name]["effectiveness"] == pytest.approx(1.0 / j, rel=0.03)
+    assert r["mass"]["source"] == "ESC speeds" and r["mass"]["value"] == pytest.approx(flight.MASS, rel=0.02)
+    mt = r["motor_time_constant"]
+    assert mt["source"] == "ESC speeds" and mt["identified"]
+    assert mt["value"] == pytest.approx(flight.TIME_CONSTANT, rel=0.3)

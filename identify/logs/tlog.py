@@ -130,8 +130,16 @@ def read_tlog(path: str | os.PathLike) -> LogSamples:
         ok = np.isfinite(c).all(axis=1)
         t, command, thrust = t[ok], c[ok, :3], c[ok, 3]
         gyro = None
+    elif "HIGHRES_IMU" in rows and ("SERVO_OUTPUT_RAW" in rows or "ACTUATOR_OUTPUT_STATUS" in rows):
+        # no torque command logged: the motor outputs stand for it (with a rotor geometry, later)
+        t, _ = series("HIGHRES_IMU", lambda m: [m.time_usec])
+        command = np.full((len(t), 3), np.nan)
+        thrust = np.full(len(t), np.nan)
+        gyro = None
+        notes.append("no torque command: it is rebuilt from the motor outputs and the rotor geometry")
     else:
-        raise MissingData(f"{path}: no rate-controller command (ARC_RATE_LOOP or ACTUATOR_CONTROL_TARGET)")
+        raise MissingData(f"{path}: no rate-controller command (ARC_RATE_LOOP or ACTUATOR_CONTROL_TARGET, "
+                          "or HIGHRES_IMU with SERVO_OUTPUT_RAW)")
     if len(t) < 2:
         raise MissingData(f"{path}: fewer than two rate-controller samples")
 
