@@ -26,7 +26,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("log", help="flight log: .ulg, .bin or .tlog")
     ap.add_argument("--airframe", default=None, metavar="FILE",
                     help="vehicle or airframe TOML (rotor geometry, kn, max_speed; a vehicle file's [motors] gain)")
-    ap.add_argument("--mass", type=float, default=None, metavar="KG", help="the vehicle's mass, kg (absolute inertia, kn)")
+    ap.add_argument("--mass", type=float, default=None, metavar="KG",
+                    help="the vehicle's mass, kg (absolute inertia, kn)")
     ap.add_argument("--motor-gain", type=float, default=None, metavar="K",
                     help="speed reached per speed commanded (default: the vehicle file's, else 1)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
@@ -80,7 +81,8 @@ def _text(result: dict) -> str:
     for name, a in r["axes"].items():
         if a["identified"]:
             lo, hi = a["effectiveness_ci"]
-            lag = f"lag {1000 * a['lag_s']:.1f} ms" if a["lag_s"] is not None else f"lag not identified: {a['lag_reason']}"
+            lag = (f"lag {1000 * a['lag_s']:.1f} ms" if a["lag_s"] is not None
+                   else f"lag not identified: {a['lag_reason']}")
             lines.append(f"  {name:5s} effectiveness {a['effectiveness']:.4g} rad/s^2 per unit [{lo:.4g}, {hi:.4g}], "
                          f"R2 {a['r2_holdout']:.3f}, damping {a['damping']:.3g} 1/s, {lag}")
         else:

@@ -32,7 +32,8 @@ from onboard.estimation.actuator_lag_from_rates import ActuatorLagFromRates, fil
 from onboard.estimation.mass_estimator import MassEstimator, MassMode, calibrate_kn
 from onboard.estimation.motor_lag import MotorLagEstimator
 
-__all__ = ["G_DEFAULT", "AxisFitResult", "HoverFit", "fit_hover_form", "split_halves", "RatesFit", "Uniform", "filter_bandwidth_hz", "fit_hover_thrust",
+__all__ = ["G_DEFAULT", "AxisFitResult", "HoverFit", "RatesFit", "Uniform", "filter_bandwidth_hz", "fit_hover_form",
+           "split_halves", "fit_hover_thrust",
            "fit_mass", "fit_motor_lag", "fit_rates", "kn_from_hover", "resample"]
 
 BLOCK_S = 2.0            # s of airborne time per held-out block
@@ -257,8 +258,8 @@ class HoverFit:
 
 def _specific_force_rls(thrust: np.ndarray, accel: np.ndarray, mask: np.ndarray, dt: float):
     """MassEstimator in its specific-force form (y = -f_z = theta T): theta and its running value."""
-    est = MassEstimator(kn=1.0, mode=MassMode.SPECIFIC_FORCE, initial_mass=1.0, P0=1e6, R=1.0, dt=dt * _hover_stride(dt),
-                        mass_min=0.0, mass_max=math.inf)
+    est = MassEstimator(kn=1.0, mode=MassMode.SPECIFIC_FORCE, initial_mass=1.0, P0=1e6, R=1.0,
+                        dt=dt * _hover_stride(dt), mass_min=0.0, mass_max=math.inf)
     trace = np.full(len(thrust), np.nan)
     ok = mask & np.isfinite(thrust) & np.isfinite(accel).all(axis=1) & (thrust > 0.0)
     idx = np.flatnonzero(ok)[::_hover_stride(dt)]

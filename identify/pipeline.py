@@ -64,7 +64,8 @@ def _torque_matrix(rotors, km: float) -> np.ndarray:
 
 
 def _segments_json(t_s, airborne):
-    return [{"start_s": round(s.t_start_s, 3), "stop_s": round(s.t_stop_s, 3)} for s in airborne_segments(t_s, airborne)]
+    return [{"start_s": round(s.t_start_s, 3), "stop_s": round(s.t_stop_s, 3)}
+            for s in airborne_segments(t_s, airborne)]
 
 
 def _num(x, digits=6):

@@ -127,7 +127,8 @@ def read_dataflash(path: str | os.PathLike) -> LogSamples:
         first = imu["I"] == 0 if "I" in imu else np.ones(len(imu["TimeUS"]), bool)
         ti = us(imu)[first]
         o = np.argsort(ti, kind="stable")
-        accel = interp_columns(ti[o], np.column_stack([imu[k][first][o].astype(float) for k in ("AccX", "AccY", "AccZ")]), t)
+        acc = np.column_stack([imu[k][first][o].astype(float) for k in ("AccX", "AccY", "AccZ")])
+        accel = interp_columns(ti[o], acc, t)
     motors = None
     n_mot = _motor_count(params)
     rcou = rows["RCOU"]
