@@ -24,13 +24,14 @@ def test_arc_hover_tlog_gives_the_hummingbird_inertia_and_says_the_lag_needs_a_f
     record_tlog("hover", tlog, duration=25.0)
     code = main([tlog, "--airframe", str(ROOT / "sim" / "vehicles" / "hummingbird.toml"), "--mass", str(MASS),
                  "--json"])
-    assert code == 0
-    r = json.loads(capsys.readouterr().out)
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    r = json.loads(out.out)
     assert r["log"]["autopilot"] == "arc" and r["log"]["rate_hz"] == pytest.approx(25.0, rel=0.01)
     inertia = r["inertia"]["value"]
     for got, want in zip(inertia, TRUTH):
-        assert got == pytest.approx(want, rel=0.05)
+        assert got == pytest.approx(want, rel=0.05), r["inertia"]
     for a in r["axes"].values():
-        assert a["identified"] and a["r2_holdout"] >= 0.8
+        assert a["identified"] and a["r2_holdout"] >= 0.8, r["axes"]
         # 25 Hz telemetry: a 50 ms motor is below three sample periods
         assert not a["lag_identified"] and "too low for the lag" in a["lag_reason"]
