@@ -90,8 +90,10 @@ def test_the_distribution_covers_its_ranges():
     assert min(masses) < 0.25 and max(masses) > 4.0
     taus = [d["motor_tau"] for d in draws]
     assert MOTOR_T_RANGE[0] <= min(taus) < 0.007 and 0.08 < max(taus) <= MOTOR_T_RANGE[1]
-    gains = [d["motor_gain"] for d in draws]
+    gains = [d["motor_gain"] for d in draws if d["esc"]]
     assert MOTOR_GAIN_RANGE[0] <= min(gains) < 0.82 and 1.08 < max(gains) <= MOTOR_GAIN_RANGE[1]
+    # without ESC telemetry the common gain is folded into kn (docs/fleet.md)
+    assert all(d["motor_gain"] == 1.0 for d in draws if not d["esc"])
     assert all(0.0 <= d["motor_tau_spread"] <= 0.1 and 0.0 <= d["motor_gain_spread"] <= 0.1 for d in draws)
     noise = [d["gyro_noise"] for d in draws]
     assert min(noise) < 0.001 and 0.019 < max(noise) <= GYRO_NOISE_MAX

@@ -148,3 +148,17 @@ def test_a_journal_gives_the_vehicles_flown_so_far_and_names_a_bad_line():
         read_journal(json.dumps(vehicles[0]) + "\n{truncated")
     with pytest.raises(ValueError, match="line 1: not a vehicle object"):
         read_journal("[1, 2]\n")
+
+
+def test_mass_without_esc_is_reported_not_identifiable_and_kept_out_of_its_target():
+    vehicles = [_entry(0, [0.1, 0.1, 0.1], esc=True, mass=0.4),
+                _entry(1, [0.1, 0.1, 0.1], esc=False, mass=23.0)]   # m / gain^2 with a gain of 0.9
+    assert vehicles[0]["mass_identifiable"] and not vehicles[1]["mass_identifiable"]
+    assert "motor gain" in vehicles[1]["mass_reason"] and vehicles[0]["mass_reason"] == ""
+    s = fleet_summary(vehicles)
+    assert s["mass_not_identifiable"] == 1
+    assert s["worst_mass_error_pct"] == pytest.approx(23.0)
+    assert s["worst_mass_error_pct_where_identifiable"] == pytest.approx(0.4)
+    assert not s["targets"]["mass_within_1pct"] and s["targets"]["mass_within_1pct_where_identifiable"]
+    vehicles.append(_entry(2, [0.1, 0.1, 0.1], esc=True, mass=-1.2))
+    assert not fleet_summary(vehicles)["targets"]["mass_within_1pct_where_identifiable"]

@@ -262,6 +262,12 @@ def draw_vehicle(seed: int, index: int) -> DrawnVehicle:
     km = rng.uniform(*KM_PER_RADIUS) * radius
     tau = _log_uniform(rng, *MOTOR_T_RANGE)
     gain = rng.uniform(*MOTOR_GAIN_RANGE)
+    if index % 2:
+        # No ESC telemetry (odd indices, below): the thrust kn (K n_cmd)^2 is all an integrator can
+        # measure (a thrust stand against the command gives kn K^2), and the IMU sees only K^2/m and
+        # K^2/J, so a common gain K is not a property of such a vehicle but of its kn: it is folded
+        # into kn (mean gain 1). The per-motor spread, which no calibration of kn removes, stays.
+        gain = 1.0
     tau_spread = rng.uniform(0.0, SPREAD_MAX)
     gain_spread = rng.uniform(0.0, SPREAD_MAX)
     spread_seed = rng.randrange(1 << 30)

@@ -59,6 +59,12 @@ def relative_error_pct(estimate, truth):
     return 100.0 * (estimate - truth) / abs(truth)
 
 
+# Without measured rotor speeds the thrust is kn (g n_cmd)^2 with the motor gain g unknown: the
+# accelerometer sees thrust / m, so hover and climb give kn g^2 / m and never m alone.
+MASS_WITHOUT_ESC = ("no ESC telemetry: the motor gain and the mass are one quantity (m / gain^2); "
+                    "weigh the vehicle and run the kn calibration")
+
+
 def vehicle_entry(draw: dict, result: dict, *, damping_true, motor_tau_true, warnings) -> dict:
     """One vehicle's object of the fleet JSON from its draw and its hover's scenario result.
 
@@ -86,6 +92,8 @@ def vehicle_entry(draw: dict, result: dict, *, damping_true, motor_tau_true, war
         "mass_true": result.get("mass_true"),
         "mass_estimate": result.get("mass_estimate"),
         "mass_error_pct": result.get("mass_error_pct"),
+        "mass_identifiable": bool(draw.get("esc")),
+        "mass_reason": "" if draw.get("esc") else MASS_WITHOUT_ESC,
         "tracking_rms": result.get("tracking_rms"),
         "diverged": bool(result.get("diverged", True)),
         "warnings": list(warnings),
@@ -153,6 +161,8 @@ def fleet_summary(vehicles: list[dict]) -> dict:
     mass = [abs(v["mass_error_pct"]) if _finite(v["mass_error_pct"]) else None for v in vehicles]
     known_worst = [w for w in worst if w is not None]
     known_mass = [m for m in mass if m is not None]
+    identifiable = [v for v in vehicles if v.get("mass_identifiable", True)]
+    mass_identifiable = [abs(v["mass_error_pct"]) for v in identifiable if _finite(v["mass_error_pct"])]
     esc = [v for v in vehicles if v["draw"].get("esc")]
     no_esc = [v for v in vehicles if not v["draw"].get("esc")]
     # damping is checked only on the axes where the truth has it (a true D of 0 has no relative error)
@@ -162,6 +172,8 @@ def fleet_summary(vehicles: list[dict]) -> dict:
         "most_within_2pct": n > 0 and within(TARGET_MOST_WITHIN_PCT) >= TARGET_MOST_FRACTION,
         "none_diverged": not any(v["diverged"] for v in vehicles),
         "mass_within_1pct": n > 0 and len(known_mass) == n and max(known_mass) <= TARGET_MASS_PCT,
+        "mass_within_1pct_where_identifiable": (bool(identifiable) and len(mass_identifiable) == len(identifiable)
+                                                and max(mass_identifiable) <= TARGET_MASS_PCT),
         "motor_tau_within_20pct_with_esc": _all_within((v["motor_tau_error_pct"] for v in esc), TARGET_TAU_PCT_ESC),
         "motor_tau_within_30pct_without_esc": _all_within((v["motor_tau_error_pct"] for v in no_esc),
                                                           TARGET_TAU_PCT_NO_ESC),
@@ -175,6 +187,8 @@ def fleet_summary(vehicles: list[dict]) -> dict:
         "within_10pct": within(10.0),
         "worst_inertia_error_pct": max(known_worst) if known_worst else None,
         "worst_mass_error_pct": max(known_mass) if known_mass else None,
+        "worst_mass_error_pct_where_identifiable": max(mass_identifiable) if mass_identifiable else None,
+        "mass_not_identifiable": n - len(identifiable),
         "diverged": sum(1 for v in vehicles if v["diverged"]),
         "failed": sum(1 for v in vehicles if v.get("error")),
         "with_warnings": sum(1 for v in vehicles if v["warnings"]),
