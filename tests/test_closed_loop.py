@@ -73,3 +73,9 @@ spin = "{spin}"
     assert all(t is not None and t < 60.0 for t in result["time_to_5pct_s"]), result["time_to_5pct_s"]
     assert result["diverged"] is False
     assert result["max_tilt_deg"] < 30.0
+    # and what it learnt about its motors reaches the scenario's result over the link (ARC_ACTUATOR):
+    # T = 0.04 s from the ESC speeds, no aerodynamics so no damping to speak of
+    assert result["motor_tau_true"] == 0.04
+    assert result["motor_tau_source"] == "ESC" and result["motor_tau_identified"] is True
+    assert abs(result["motor_tau_estimate"] - 0.04) < 0.2 * 0.04, result["motor_tau_estimate"]
+    assert len(result["damping_estimate"]) == 3 and len(result["bias_estimate"]) == 3

@@ -120,13 +120,12 @@ class Telemetry:
             self.mass.append((msg.mass, msg.variance, msg.flags))
         elif kind == "ARC_ACTUATOR":
             self.damping, self.bias = list(msg.damping), list(msg.bias)
+            self.actuator = msg
         elif kind == "STATUSTEXT":
             self.statustext.append(msg.text)
         elif kind == "ARC_MONITOR":
             self.monitor_t.append(msg.time_boot_ms * 1e-3)
             self.monitor_flags.append(msg.flags)
-        elif kind == "ARC_ACTUATOR":
-            self.actuator = msg
 
 
 def run_scenario(name: str, vehicle: str | None = None, params: dict | None = None, seed: int = 0,
