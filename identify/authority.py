@@ -40,3 +40,18 @@ def torque_authority(positions: Sequence[Sequence[float]], rotor_thrust_max: flo
     pitch = sum(abs(p[0]) * t for p, t in zip(positions, thrusts)) / 2.0
     yaw = sum(abs(k) * t for k, t in zip(kms, thrusts)) / 2.0
     return roll, pitch, yaw
+
+
+def normalised_command(thrust_fraction, rotors, km: float):
+    """(N, 3) normalised torque command from (N, M) rotor thrusts as fractions of full thrust.
+
+    rotors: (x, y, z, spin) per rotor (FRD, m; spin +1 or -1), km the moment ratio (m). Each axis's
+    torque over the authority above (T_max cancels, so do the arm length and km on their axes):
+    u = B t / (sum |B| / 2), B's rows -y, x and spin km per unit thrust."""
+    import numpy as np
+
+    b = np.array([[-r[1] for r in rotors], [r[0] for r in rotors], [r[3] * km for r in rotors]], dtype=float)
+    authority = np.abs(b).sum(axis=1) / 2.0
+    if np.any(authority <= 0.0):
+        raise ValueError("a rotor geometry without authority on some axis")
+    return (np.asarray(thrust_fraction, dtype=float) @ b.T) / authority
