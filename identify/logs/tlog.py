@@ -46,6 +46,7 @@ def read_tlog(path: str | os.PathLike) -> LogSamples:
     pairs = []            # (record time, boot time) to place messages without a boot clock
     bad = 0
     vehicle_sys = None
+    last_boot = None
     try:
         while True:
             try:
@@ -77,6 +78,9 @@ def read_tlog(path: str | os.PathLike) -> LogSamples:
             boot = boot_s(msg)
             if boot is not None and boot > 0.0:
                 pairs.append((msg._timestamp, boot))
+                last_boot = boot
+            elif boot is None:
+                boot = last_boot        # no clock of its own (EXTENDED_SYS_STATE): the latest boot time
             rows.setdefault(kind, []).append((boot, msg))
     finally:
         log.close()
@@ -95,7 +99,10 @@ def read_tlog(path: str | os.PathLike) -> LogSamples:
         extract = FIELDS.get(kind)
         if extract is None:
             continue
-        t = np.array([b if b is not None else 0.0 for b, _ in items])
+        items = [(b, m) for b, m in items if b is not None]
+        if not items:
+            continue
+        t = np.array([b for b, _ in items])
         v = np.array([extract(m) for _, m in items], dtype=float).reshape(len(items), WIDTH[kind])
         order = np.argsort(t, kind="stable")
         t, v = t[order], v[order]

@@ -1,0 +1,94 @@
+"""The live stream's messages in preallocated ring buffers, and LogSamples from them (no I/O).
+
+The receive path only appends (``StreamBuffers.add``: one row copy per message, no allocation);
+``snapshot`` copies the rows under a lock for the identification thread, which builds the
+samples with identify's mapping (identify.logs.mavlink_messages), the same code arc-identify
+reads a tlog with (observe.suggest).
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+from identify.logs.mavlink_messages import FIELDS, WIDTH, boot_s
+
+__all__ = ["Ring", "StreamBuffers"]
+
+
+class Ring:
+    """Rows of (receive time, boot time, values...), oldest overwritten when full."""
+
+    def __init__(self, capacity: int, width: int) -> None:
+        self.data = np.full((capacity, 2 + width), np.nan)
+        self.capacity = capacity
+        self.count = 0                    # rows ever added
+
+    def add(self, row) -> None:
+        self.data[self.count % self.capacity] = row
+        self.count += 1
+
+    def rows(self) -> np.ndarray:
+        n = min(self.count, self.capacity)
+        if self.count <= self.capacity:
+            return self.data[:n].copy()
+        start = self.count % self.capacity
+        return np.concatenate((self.data[start:], self.data[:start]))
+
+
+class StreamBuffers:
+    """One ring per message kind the mapping knows, plus the vehicle's heartbeats."""
+
+    def __init__(self, window_s: float, rate_hz: float) -> None:
+        self.capacity = max(int(window_s * rate_hz * 1.1), 16)
+        self.rings: dict[str, Ring] = {}     # made on a kind's first message
+        self.heartbeats = Ring(max(int(window_s * 2), 16), 4)
+        self.lock = threading.Lock()
+        self.kinds_seen: dict[str, int] = {}
+        self.last_boot = float("nan")
+
+    def add(self, msg, received_s: float) -> bool:
+        """Keep ``msg`` if its kind is one the mapping uses; True if kept."""
+        kind = msg.get_type()
+        if kind == "HEARTBEAT":
+            with self.lock:
+                self.heartbeats.add((received_s, np.nan, msg.type, msg.system_status, msg.autopilot, 0.0))
+            return True
+        extract = FIELDS.get(kind)
+        if extract is None:
+            return False
+        boot = boot_s(msg)
+        if boot is None:            # no clock of its own (EXTENDED_SYS_STATE): the latest boot time seen
+            boot = self.last_boot
+        else:
+            self.last_boot = boot
+        row = [received_s, boot if boot is not None else np.nan] + extract(msg)
+        with self.lock:
+            ring = self.rings.get(kind)
+            if ring is None:
+                ring = self.rings[kind] = Ring(self.capacity, WIDTH[kind])
+            ring.add(row)
+        self.kinds_seen[kind] = self.kinds_seen.get(kind, 0) + 1
+        return True
+
+    def snapshot(self):
+        """(stream, heartbeats, pairs) as samples_from_messages takes them."""
+        with self.lock:
+            rows = {k: r.rows() for k, r in self.rings.items() if r.count}
+            hb = self.heartbeats.rows()
+        stream, pairs = {}, []
+        for kind, r in rows.items():
+            t, v = r[:, 1], r[:, 2:]
+            ok = np.isfinite(t)
+            pairs.append(r[ok, :2])
+            t, v = t[ok], v[ok]
+            if not len(t):
+                continue
+            order = np.argsort(t, kind="stable")
+            t, v = t[order], v[order]
+            keep = np.concatenate(([True], np.diff(t) > 0.0))
+            stream[kind] = (t[keep], v[keep])
+        pairs_arr = np.concatenate(pairs) if pairs else np.zeros((0, 2))
+        heartbeats = np.column_stack([hb[:, 0], hb[:, 2:5]]) if len(hb) else np.zeros((0, 4))
+        return stream, heartbeats, pairs_arr
