@@ -39,6 +39,18 @@ def _fd(conn):
     return conn.port.fileno() if hasattr(conn, "port") and hasattr(conn.port, "fileno") else conn.fd
 
 
+def _send_together(conn, messages) -> None:
+    """One sample's messages in one write (one UDP datagram), as PX4 packs its network link."""
+    if not messages:
+        return
+    mav = conn.mav
+    frames = []
+    for m in messages:
+        frames.append(m.pack(mav))
+        mav.seq = (mav.seq + 1) % 256
+    conn.write(b"".join(frames))
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     if not args.speed > 0.0:
@@ -79,8 +91,7 @@ def main(argv=None) -> int:
             if start is not None and not ended:
                 due = int((now - start) * args.speed * replay.rate_hz) + 1
                 while index < min(due, replay.n):
-                    for m in replay.messages(index):
-                        mav.send(m)
+                    _send_together(conn, replay.messages(index))
                     index += 1
                 if index >= replay.n:
                     ended = True
