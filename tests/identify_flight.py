@@ -5,63 +5,52 @@ tlog (HIGHRES_IMU, ACTUATOR_CONTROL_TARGET) and as a DataFlash log (RATE, IMU, C
 
 from __future__ import annotations
 
-import functools
 import math
 import struct
 
 import numpy as np
 
-G = 9.80665
-EFFECTIVENESS = (200.0, 170.0, 60.0)   # rad/s^2 per unit command
-DAMPING = (2.0, 2.0, 1.0)              # 1/s
-BIAS = (0.5, -0.3, 0.1)                # rad/s^2
-TIME_CONSTANT = 0.03                   # s
-HOVER = 0.45
+from harness.bench.identify import AMPLITUDE, BIAS, DAMPING, EFFECTIVENESS, G, HOVER, TIME_CONSTANT  # noqa: F401
+from harness.bench.identify import known_flight as fly
+
+MASS = 0.298                           # kg, with the Hummingbird's airframe (motor outputs)
+INERTIA = (5.6e-3, 5.6e-3, 8.9e-3)     # kg m^2: the torque per unit command is b J
 
 
-@functools.lru_cache(maxsize=4)
-def fly(seconds: float = 30.0, seed: int = 1):
-    """(t, gyro, command, thrust, accel) at 1 kHz."""
-    rng = np.random.default_rng(seed)
-    dt = 0.001
-    n = int(seconds / dt)
-    t = np.arange(n) * dt
-    freqs = (0.5, 1.1, 2.3, 3.7, 6.1)
-    ref = np.zeros((n, 3))
-    for a in range(3):
-        for k, f in enumerate(freqs):
-            ref[:, a] += 0.6 / (1 + k) ** 0.5 * np.sin(2 * math.pi * f * t + 1.7 * a + k)
-    kp = [15.0 / b for b in EFFECTIVENESS]
-    w = [0.0, 0.0, 0.0]
-    lag = [0.0, 0.0, 0.0]
-    e = math.exp(-dt / TIME_CONSTANT)
-    gyro = np.zeros((n, 3))
-    cmd = np.zeros((n, 3))
-    noise = rng.normal(0.0, 0.01, (n, 3))
-    for k in range(n):
-        for a in range(3):
-            meas = w[a] + noise[k, a]
-            u = kp[a] * (ref[k, a] - meas) + BIAS[a] / EFFECTIVENESS[a]
-            u = max(-1.0, min(1.0, u))
-            gyro[k, a] = meas
-            cmd[k, a] = u
-            lag[a] = e * lag[a] + (1.0 - e) * u       # held over the step (ZOH)
-            w[a] += dt * (EFFECTIVENESS[a] * lag[a] - DAMPING[a] * w[a] - BIAS[a])
-    thrust = HOVER * (1.0 + 0.05 * np.sin(2 * math.pi * 0.3 * t)) + rng.normal(0.0, 0.002, n)
-    accel = np.column_stack([rng.normal(0, 0.2, n), rng.normal(0, 0.2, n),
-                             -G * thrust / HOVER + rng.normal(0.0, 0.3, n)])
-    return t, gyro, cmd, thrust, accel
+def motor_outputs(cmd: np.ndarray, thrust: np.ndarray, airframe) -> np.ndarray:
+    """The outputs (speed / max_speed) that give torque b J u and thrust m g u / u_hover (the
+    commanded torque, before the motors' lag) on ``airframe`` (onboard.airframe.Airframe)."""
+    from onboard.control.allocation import effectiveness_matrix
+
+    B = effectiveness_matrix(airframe)
+    wrench = np.column_stack([cmd * np.array(EFFECTIVENESS) * np.array(INERTIA), MASS * G * thrust / HOVER])
+    forces = np.clip(np.linalg.solve(B, wrench.T).T, 1e-4, None)
+    return np.sqrt(forces / airframe.kn) / airframe.max_speed
 
 
 def _every(rate_hz: float):
     return int(round(1000.0 / rate_hz))
 
 
-def write_tlog(path, rate_hz: float, seconds: float = 30.0):
+def esc_speeds(motors: np.ndarray, max_speed: float, dt: float = 0.001) -> np.ndarray:
+    """The rotor speeds (rad/s) the motors reach: each output through the PT1 of TIME_CONSTANT."""
+    e = math.exp(-dt / TIME_CONSTANT)
+    out = np.empty_like(motors)
+    y = motors[0] * max_speed
+    for k in range(len(motors)):
+        out[k] = y
+        y = e * y + (1.0 - e) * motors[k] * max_speed
+    return out
+
+
+def write_tlog(path, rate_hz: float, seconds: float = 30.0, airframe=None, torque_command: bool = True,
+               esc: bool = False):
     from protocol.dialect import mavlink
     from protocol.tlog import TlogWriter
 
     t, gyro, cmd, thrust, accel = fly(seconds)
+    motors = motor_outputs(cmd, thrust, airframe) if airframe is not None else None
+    speeds = esc_speeds(motors, airframe.max_speed) if esc and motors is not None else None
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     step = _every(rate_hz)
     t0 = 1_700_000_000_000_000
@@ -73,8 +62,15 @@ def write_tlog(path, rate_hz: float, seconds: float = 30.0):
                         t0 + t_us)
                 w.write(mav.extended_sys_state_encode(0, mavlink.MAV_LANDED_STATE_IN_AIR).pack(mav), t0 + t_us)
             w.write(mav.highres_imu_encode(t_us, *accel[k], *gyro[k], 0, 0, 0, 0, 0, 0, 20.0, 0x3F).pack(mav), t0 + t_us)
-            w.write(mav.actuator_control_target_encode(t_us, 0, list(cmd[k]) + [thrust[k], 0, 0, 0, 0]).pack(mav),
-                    t0 + t_us)
+            if torque_command:
+                w.write(mav.actuator_control_target_encode(t_us, 0, list(cmd[k]) + [thrust[k], 0, 0, 0, 0])
+                        .pack(mav), t0 + t_us)
+            if speeds is not None:
+                rpm = [int(round(n * 60.0 / (2.0 * math.pi))) for n in speeds[k]]
+                w.write(mav.esc_status_encode(0, t_us, rpm, [0.0] * 4, [0.0] * 4).pack(mav), t0 + t_us)
+            if motors is not None:
+                pwm = [int(round(1000 + 1000 * m)) for m in motors[k]] + [0] * 4
+                w.write(mav.servo_output_raw_encode(t_us & 0xFFFFFFFF, 0, *pwm).pack(mav), t0 + t_us)
 
 
 # ------------------------------------------------------------------ DataFlash
@@ -87,7 +83,7 @@ def _fmt_record(msg_id, name, fmt, columns):
                        columns.encode())
 
 
-_CHAR = {"Q": "Q", "f": "f", "B": "B", "N": "16s", "Z": "64s", "n": "4s"}
+_CHAR = {"Q": "Q", "f": "f", "B": "B", "N": "16s", "Z": "64s", "n": "4s", "I": "I", "H": "H"}
 
 
 def _record(msg_id, fmt, *values):
@@ -105,8 +101,11 @@ def write_dataflash(path, rate_hz: float, seconds: float = 30.0, events: bool = 
            _fmt_record(131, "EV", "QB", "TimeUS,Id"),
            _fmt_record(132, "RATE", "Qffffffffffff", "TimeUS,RDes,R,ROut,PDes,P,POut,YDes,Y,YOut,ADes,A,AOut"),
            _fmt_record(133, "IMU", "QBffffff", "TimeUS,I,GyrX,GyrY,GyrZ,AccX,AccY,AccZ"),
-           _fmt_record(134, "CTUN", "Qff", "TimeUS,ThO,ThH")]
+           _fmt_record(134, "CTUN", "Qff", "TimeUS,ThO,ThH"),
+           _fmt_record(135, "GPS", "QBBIH", "TimeUS,I,Status,GMS,GWk")]
     out.append(_record(130, "QZ", 1, "ArduCopter V4.5.0"))
+    # a GPS time as a real log has: without one DFReader parses every record to find a clock
+    out.append(_record(135, "QBBIH", 500, 0, 3, 345_600_000, 2300))
     for name, value in (("FRAME_CLASS", 1.0), ("MOT_THST_HOVER", HOVER), ("MOT_THST_EXPO", 0.0)):
         out.append(_record(129, "QNf", 2, name, value))
     if events:

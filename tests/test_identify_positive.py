@@ -4,12 +4,14 @@ thrust (tests/identify_flight.py), recorded as a tlog and as a DataFlash log at 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
 import identify_flight as flight  # tests/identify_flight.py (pytest puts tests/ on sys.path)
 from identify.cli import main
 
+ROOT = Path(__file__).resolve().parents[1]
 SECONDS = 20.0
 
 
@@ -68,3 +70,39 @@ def test_a_dataflash_log_cut_mid_record_is_read_up_to_the_cut(tmp_path, capsys):
     path.write_bytes(data[: len(data) // 2 + 7])
     r = identify(path, capsys)
     assert r["log"]["duration_s"] == pytest.approx(SECONDS / 2, rel=0.05)
+
+
+def test_with_the_airframe_and_the_mass_the_inertia_in_kg_m2(tmp_path, capsys):
+    from onboard.airframe import load_airframe
+
+    vehicle = ROOT / "sim" / "vehicles" / "hummingbird.toml"
+    path = tmp_path / "motors.tlog"
+    flight.write_tlog(path, 250.0, SECONDS, airframe=load_airframe(vehicle))
+    assert main([str(path), "--airframe", str(vehicle), "--mass", str(flight.MASS), "--motor-gain", "1", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    for got, want, ci in zip(r["inertia"]["value"], flight.INERTIA, r["inertia"]["ci"]):
+        assert got == pytest.approx(want, rel=0.05) and ci[0] < got < ci[1]
+    # kn calibrated from the mass; the mass back from the airframe's kn and the commanded speeds
+    assert r["kn"] == pytest.approx(8.3929e-6, rel=0.02)
+    assert r["mass"]["value"] == pytest.approx(flight.MASS, rel=0.02)
+
+
+def test_a_tlog_with_only_motor_outputs_and_esc_speeds(tmp_path, capsys):
+    # an autopilot's tlog: HIGHRES_IMU, SERVO_OUTPUT_RAW, ESC_STATUS, no torque command
+    from onboard.airframe import load_airframe
+
+    vehicle = ROOT / "sim" / "vehicles" / "hummingbird.toml"
+    path = tmp_path / "outputs.tlog"
+    flight.write_tlog(path, 250.0, SECONDS, airframe=load_airframe(vehicle), torque_command=False, esc=True)
+    assert main([str(path), "--json"]) == 3
+    assert "give --airframe FILE" in capsys.readouterr().err
+    assert main([str(path), "--airframe", str(vehicle), "--mass", str(flight.MASS), "--motor-gain", "1", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    # the command rebuilt in N m from the outputs: the effectiveness is 1 / J
+    for name, j in zip(("roll", "pitch", "yaw"), flight.INERTIA):
+        assert r["axes"][name]["identified"]
+        assert r["axes"][name]["effectiveness"] == pytest.approx(1.0 / j, rel=0.03)
+    assert r["mass"]["source"] == "ESC speeds" and r["mass"]["value"] == pytest.approx(flight.MASS, rel=0.02)
+    mt = r["motor_time_constant"]
+    assert mt["source"] == "ESC speeds" and mt["identified"]
+    assert mt["value"] == pytest.approx(flight.TIME_CONSTANT, rel=0.3)

@@ -176,8 +176,11 @@ def samples_from_messages(stream: Stream, heartbeats: np.ndarray, pairs: np.ndar
         thrust = fraction.mean(axis=1)
         notes.append(f"the torque command is rebuilt from the motor outputs ({rotor_model.source})")
     elif motors_t is not None:
-        raise MissingData(f"{where}: no rate-controller command, and no rotor geometry to rebuild it from the "
-                          "motor outputs (CA_ROTOR* parameters or an airframe file)")
+        # no rotor model here: the pipeline rebuilds the torque from the motors with its geometry
+        t = motors_t
+        command = np.full((len(t), 3), np.nan)
+        thrust = motors_v.mean(axis=1)
+        notes.append("no torque command: it is rebuilt from the motor outputs and the rotor geometry")
     else:
         raise MissingData(f"{where}: no rate-controller command (ARC_RATE_LOOP, ACTUATOR_CONTROL_TARGET or the "
                           "motor outputs SERVO_OUTPUT_RAW / ACTUATOR_OUTPUT_STATUS)")
