@@ -35,6 +35,7 @@ __all__ = ["FIELDS", "RotorModel", "Stream", "boot_s", "pwm_range", "rotor_model
 G = 9.80665
 _MAV_STATE_ACTIVE = 4
 _LANDED_ON_GROUND = 1
+_CLOCK_SLACK_S = 1e-6        # time_boot_ms * 1e-3 and time_usec * 1e-6 of one instant differ in the last bit
 _RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 AUTOPILOT_NAME = {3: "ardupilot", 12: "px4"}      # MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4
 
@@ -230,7 +231,8 @@ def samples_from_messages(stream: Stream, heartbeats: np.ndarray, pairs: np.ndar
     tx, ext = series("EXTENDED_SYS_STATE")
     airborne_source = "derived"
     if tx is not None:
-        airborne = np.nan_to_num(hold(tx, ext[:, 0], t), nan=_LANDED_ON_GROUND) > _LANDED_ON_GROUND
+        # placed at the latest boot time seen, which may be a millisecond clock: held from 1 us earlier
+        airborne = np.nan_to_num(hold(tx - _CLOCK_SLACK_S, ext[:, 0], t), nan=_LANDED_ON_GROUND) > _LANDED_ON_GROUND
         airborne_source = "land_detector"
     elif len(heartbeats):
         hb_t = heartbeats[:, 0] + offset

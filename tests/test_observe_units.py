@@ -1,0 +1,140 @@
+"""The observer's and the replay's pure parts: the torque command rebuilt from motor outputs, the
+stream plan's fallbacks and caps, the ring buffers, and a log's samples through the replay's
+MAVLink frames and back through the shared mapping."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from harness.logwrite import record_flight, write_log
+from identify.authority import normalised_command
+from identify.logs import read_log
+from identify.logs.mavlink_messages import samples_from_messages
+from observe.replay import Replay
+from observe.samples import Ring, StreamBuffers
+from observe.streams import MSG_ID, plan
+from observe.suggest import rotor_model
+from onboard.airframe import load_airframe
+from protocol.dialect import mavlink
+from protocol.params import ParamErrorCode
+
+QUAD_X = ((0.1, 0.1, 0.0, 1.0), (-0.1, -0.1, 0.0, 1.0), (0.1, -0.1, 0.0, -1.0), (-0.1, 0.1, 0.0, -1.0))
+
+
+def test_normalised_command_is_one_at_full_authority_and_zero_when_balanced():
+    balanced = normalised_command(np.full((1, 4), 0.5), QUAD_X, 0.02)
+    assert np.allclose(balanced, 0.0)
+    left_side = np.array([[0.0, 1.0, 1.0, 0.0]])          # rotors at y < 0 full, y > 0 off
+    u = normalised_command(left_side, QUAD_X, 0.02)[0]
+    assert u[0] == pytest.approx(1.0) and u[1] == pytest.approx(0.0)
+    ccw = normalised_command(np.array([[1.0, 1.0, 0.0, 0.0]]), QUAD_X, 0.02)[0]
+    assert ccw[2] == pytest.approx(1.0)                   # arm length and km cancel: 1 at full authority
+
+
+def test_a_refused_stream_falls_back_and_is_told():
+    p = plan("px4", 250.0)
+    i, first = p.next_request()
+    assert first == "ATTITUDE_QUATERNION"
+    p.answer(i, first, "unsupported")
+    assert p.next_request() == (i, "ATTITUDE")
+    p.answer(i, "ATTITUDE", "accepted")
+    while (nxt := p.next_request()) is not None:
+        p.answer(nxt[0], nxt[1], "denied" if nxt[1] == "LOCAL_POSITION_NED" else "accepted")
+    lines = p.summary()
+    assert any("ATTITUDE (ATTITUDE_QUATERNION unsupported)" in line for line in lines)
+    assert any("position: none (LOCAL_POSITION_NED denied)" in line for line in lines)
+
+
+def test_rates_are_capped_where_the_autopilot_caps_them():
+    ap = plan("ardupilot", 1000.0)
+    fast = ap.needs[0]
+    assert ap.interval_us(fast, {"SCHED_LOOP_RATE": 400}) == round(1e6 / 320.0)    # 0.8 of the loop rate
+    px4 = plan("px4", 1000.0)
+    imu = next(n for n in px4.needs if n.choices[0] == "HIGHRES_IMU")
+    assert px4.interval_us(imu, {"IMU_INTEG_RATE": 200}) == 5000
+    assert px4.interval_us(px4.needs[0], {}) == round(1e6 / 667.0)
+    with pytest.raises(ValueError):
+        plan("betaflight", 250.0)
+
+
+def test_ring_keeps_the_newest_rows_in_order():
+    r = Ring(4, 1)
+    for k in range(7):
+        r.add((k, k, 10 * k))
+    assert r.rows()[:, 0].tolist() == [3, 4, 5, 6]
+
+
+@pytest.fixture(scope="module")
+def flight_log(tmp_path_factory):
+    flight = record_flight("hover", vehicle="hexa", duration=3.0, log_rate_hz=250.0)
+    path = tmp_path_factory.mktemp("units") / "hexa.ulg"
+    write_log(flight, path)
+    return path
+
+
+def _through_the_replay(samples, persona):
+    replay = Replay(samples, persona)
+    p = plan(persona, samples.rate_hz)
+    for need in p.needs:
+        for choice in need.choices:
+            if replay.set_interval(MSG_ID[choice], p.interval_us(need, {})) == mavlink.MAV_RESULT_ACCEPTED:
+                break
+    packer, parser = mavlink.MAVLink(None, 1, 1), mavlink.MAVLink(None)
+    buffers = StreamBuffers(60.0, samples.rate_hz)
+    for i in range(replay.n):
+        for m in replay.messages(i):
+            buffers.add(parser.decode(bytearray(m.pack(packer))), i / samples.rate_hz)
+    return replay, buffers.snapshot()
+
+
+@pytest.mark.parametrize("persona", ["px4", "ardupilot"])
+def test_a_log_through_the_replays_frames_gives_back_its_samples(flight_log, persona):
+    logged = read_log(flight_log)
+    airframe = load_airframe("sim/vehicles/hexa.toml")
+    gain = 0.9 if "gain = 0.9" in open("sim/vehicles/hexa.toml").read() else 1.0
+    _, (stream, heartbeats, pairs) = _through_the_replay(logged, persona)
+    model = rotor_model(airframe, gain, logged.parameters)
+    live = samples_from_messages(stream, heartbeats, pairs, params=logged.parameters, rotor_model=model,
+                                 n_motors=6, autopilot=persona)
+    assert len(live.t_s) == len(logged.t_s)
+    assert np.allclose(live.t_s - live.t_s[0], logged.t_s - logged.t_s[0], atol=1e-6)
+    assert np.allclose(live.gyro, logged.gyro, atol=1e-6)
+    assert np.array_equal(live.airborne, logged.airborne)          # EXTENDED_SYS_STATE placed on its sample
+    assert np.allclose(live.thrust, logged.thrust, atol=1e-6)
+    assert np.nanmax(np.abs(live.motors - logged.motors)) <= 0.0005 + 1e-9      # 1 us of PWM in 1000
+    flying = logged.airborne
+    assert np.nanmax(np.abs(live.command[flying] - logged.command[flying])) < 0.01
+    accel_tol = 1e-5 if persona == "px4" else 0.006        # ArduPilot's SCALED_IMU: whole milli-g
+    assert np.nanmax(np.abs(live.accel - logged.accel)) < accel_tol
+
+
+def test_the_replay_answers_as_the_autopilot_would(flight_log):
+    samples = read_log(flight_log)
+    px4 = Replay(samples, "px4")
+    assert px4.set_interval(MSG_ID["SERVO_OUTPUT_RAW"], 4000) == mavlink.MAV_RESULT_ACCEPTED
+    assert px4.steps["SERVO_OUTPUT_RAW"] == 1
+    assert px4.set_interval(MSG_ID["SERVO_OUTPUT_RAW"], 1000) == mavlink.MAV_RESULT_ACCEPTED   # capped at the log
+    assert px4.steps["SERVO_OUTPUT_RAW"] == 1
+    assert px4.set_interval(MSG_ID["HIGHRES_IMU"], 20000) == mavlink.MAV_RESULT_ACCEPTED
+    assert px4.steps["HIGHRES_IMU"] == 5
+    assert px4.set_interval(MSG_ID["ACTUATOR_CONTROL_TARGET"], 4000) == mavlink.MAV_RESULT_UNSUPPORTED
+    assert px4.set_interval(MSG_ID["LOCAL_POSITION_NED"], 4000) == mavlink.MAV_RESULT_DENIED
+    ap = Replay(samples, "ardupilot")
+    assert ap.set_interval(MSG_ID["HIGHRES_IMU"], 4000) == mavlink.MAV_RESULT_UNSUPPORTED
+    assert ap.heartbeat(0).autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+    assert ap.heartbeat(0).type == mavlink.MAV_TYPE_HEXAROTOR
+
+    # parameters: set, echoed, read back; an unknown name refused
+    def msg(m):
+        m._header = mavlink.MAVLink_header(m.id, srcSystem=255, srcComponent=190)
+        return m
+    echo = px4.params.handle(msg(mavlink.MAVLink_param_set_message(1, 1, b"MC_ROLLRATE_P", 0.21, 9)))
+    assert echo[0].param_id == "MC_ROLLRATE_P" and echo[0].param_value == pytest.approx(0.21)
+    back = px4.params.handle(msg(mavlink.MAVLink_param_request_read_message(1, 1, b"MC_ROLLRATE_P", -1)))
+    assert back[0].param_value == pytest.approx(0.21)
+    refused = px4.params.handle(msg(mavlink.MAVLink_param_request_read_message(1, 1, b"NO_SUCH_PARAM", -1)))
+    assert refused[0].get_type() == "PARAM_ERROR" and refused[0].error == ParamErrorCode.DOES_NOT_EXIST
+    assert "CA_ROTOR0_PX" in px4.params.values and math.isfinite(px4.params.values["CA_ROTOR0_PX"])
