@@ -106,6 +106,9 @@ class Observer:
         self.vehicle = open_link(args.vehicle_link, self.system, COMPONENT, input=True)
         self.gcs = open_link(args.gcs, self.system, COMPONENT, input=False)
         _deep_receive_buffer(self.vehicle)
+        from protocol.hil_codec import FrameReader
+        self.reader = FrameReader()
+        self.datagrams = self.vehicle.endpoint.kind in ("udpin", "udpout")
         self.plan = plan(self.autopilot, args.rate)
         self.buffers = StreamBuffers(args.window, args.rate)
         self.gain_names = rate_parameters(self.autopilot)
@@ -154,12 +157,33 @@ class Observer:
         self.vehicle.mav.send(msg)
 
     # ------------------------------------------------------------------ receiving
-    def on_vehicle(self, msg, now: float) -> None:
+    def on_vehicle_bytes(self, data: bytes, now: float) -> None:
+        """Every frame of ``data``: the hot stream messages as views, the rest as pymavlink messages."""
+        from observe.wire import view
+        from protocol.hil_codec import parse_slow
+
+        reader = self.reader
+        reader.feed(data)
+        for frame in reader.frames():
+            src = (frame.sysid, frame.compid)
+            hot = view(frame.msgid, frame.payload)
+            if hot is not None:
+                if src == self.target:
+                    self.last_seen = now
+                    self.buffers.add(hot, now)
+                continue
+            try:
+                msg = parse_slow(frame.msgid, frame.payload, frame.sysid, frame.compid, frame.seq)
+            except Exception:         # a frame the dialect cannot decode: counted, skipped
+                self.bad_frames += 1
+                continue
+            self.on_vehicle(msg, src, frame.raw, now)
+        if self.datagrams:
+            reader.discard()          # a UDP datagram holds whole frames: a rest is damage
+        self.bad_frames = reader.crc_errors
+
+    def on_vehicle(self, msg, src, raw: bytes, now: float) -> None:
         kind = msg.get_type()
-        if kind == "BAD_DATA":
-            self.bad_frames += 1
-            return
-        src = (msg.get_srcSystem(), msg.get_srcComponent())
         if self.target is None:
             if kind != "HEARTBEAT" or msg.type in (self.m.MAV_TYPE_GCS, self.m.MAV_TYPE_ONBOARD_CONTROLLER) \
                     or msg.autopilot == self.m.MAV_AUTOPILOT_INVALID:
@@ -187,7 +211,7 @@ class Observer:
             if kind == "PARAM_ERROR" and msg.param_id in self.read_tries:
                 self.refused_params[msg.param_id] = "refused: " + _param_error(msg.error)
         if kind in _FORWARD_UP:
-            self.gcs.write(msg.get_msgbuf())
+            self.gcs.write(raw)
 
     def found_autopilot(self, msg, src, now: float) -> None:
         from protocol.param_client import ParamClient
@@ -395,12 +419,12 @@ class Observer:
             now = time.monotonic()
             while True:
                 try:
-                    msg = self.vehicle.recv_msg()
+                    data = self.vehicle.recv(4096)
                 except (ConnectionError, OSError):
-                    msg = None
-                if msg is None:
+                    data = b""
+                if not data:
                     break
-                self.on_vehicle(msg, now)
+                self.on_vehicle_bytes(bytes(data), now)
             while True:
                 try:
                     msg = self.gcs.recv_msg()

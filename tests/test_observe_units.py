@@ -138,3 +138,19 @@ def test_the_replay_answers_as_the_autopilot_would(flight_log):
     refused = px4.params.handle(msg(mavlink.MAVLink_param_request_read_message(1, 1, b"NO_SUCH_PARAM", -1)))
     assert refused[0].get_type() == "PARAM_ERROR" and refused[0].error == ParamErrorCode.DOES_NOT_EXIST
     assert "CA_ROTOR0_PX" in px4.params.values and math.isfinite(px4.params.values["CA_ROTOR0_PX"])
+
+
+def test_the_fast_path_reads_what_pymavlink_reads(flight_log):
+    from identify.logs.mavlink_messages import FIELDS
+    from observe.wire import view
+    from protocol.hil_codec import FrameReader
+
+    replay, _ = _through_the_replay(read_log(flight_log), "ardupilot")
+    packer, parser, reader = mavlink.MAVLink(None, 1, 1), mavlink.MAVLink(None), FrameReader()
+    for i in range(0, 200):
+        data = b"".join(m.pack(packer) for m in replay.messages(i))
+        slow = [(m.get_type(), FIELDS[m.get_type()](m)) for m in parser.parse_buffer(data)]
+        reader.feed(data)
+        fast = [(v.get_type(), FIELDS[v.get_type()](v)) for v in (view(f.msgid, f.payload) for f in reader.frames())]
+        assert fast == slow and len(fast) >= 4
+    assert view(mavlink.MAVLINK_MSG_ID_HEARTBEAT, bytes(9)) is None

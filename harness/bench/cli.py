@@ -27,6 +27,9 @@ Keys of the JSON object (times in microseconds, medians and 99th percentiles):
   flood_latency              harness.bench.link.measure_flood_latency(), or null with a note if it failed
   identify_log_s             arc-identify's identification of a 10-minute airborne 250 Hz log (--quick: one
                              minute; identify_detail.per_10_minutes_s scales it), harness.bench.identify
+  observer_cpu_pct           arc-onboard --observe's CPU (its process and its identification worker), % of one
+                             core, beside arc-replay playing a 250 Hz PX4 stream in real time (30 s; --quick:
+                             10 s), harness.bench.observe; observe_detail splits receive and identification
   soak                       with --soak S: RSS after the first simulated minute and at the end of an
                              S-second lockstep run (both processes), growth, pass (< 5 MB)
 
@@ -44,16 +47,17 @@ import platform
 import statistics
 import sys
 
-GROUPS = ("onboard", "sim", "lockstep", "batch", "gcs", "flood", "identify")  # what --only can name
+GROUPS = ("onboard", "sim", "lockstep", "batch", "gcs", "flood", "identify", "observe")  # what --only can name
 KEYS = ("machine", "onboard_step_us", "onboard_step_composite_us", "onboard_cycle_us", "sim_step_us",
         "sim_server_step_us", "lockstep_rtf_1khz", "lockstep_rtf_250hz", "gcs_ingest_msgs_per_s",
-        "batch_vehicle_steps_per_s", "onboard_rss_mb", "sim_rss_mb", "gcs_rss_mb", "flood_latency", "identify_log_s")
+        "batch_vehicle_steps_per_s", "onboard_rss_mb", "sim_rss_mb", "gcs_rss_mb", "flood_latency", "identify_log_s",
+        "observer_cpu_pct")
 
 TARGETS = {  # the performance targets: each figure is printed with "ok" or the target it misses
     "onboard_step_us": ("<=", 15.0), "onboard_step_composite_us": ("<=", 40.0), "onboard_cycle_us": ("<=", 60.0),
     "sim_step_us": ("<=", 25.0), "lockstep_rtf_1khz": (">=", 10.0), "lockstep_rtf_250hz": (">=", 30.0),
     "batch_vehicle_steps_per_s": (">=", 2e6), "onboard_rss_mb": ("<=", 80.0),
-    "identify_log_s": ("<=", 20.0),
+    "identify_log_s": ("<=", 20.0), "observer_cpu_pct": ("<=", 30.0),
 }
 
 
@@ -189,10 +193,20 @@ def measure_identify(quick: bool) -> dict:
     return identify(quick)
 
 
+def measure_observe(quick: bool) -> dict:
+    from harness.bench.observe import measure_observer_cpu
+
+    try:
+        return measure_observer_cpu(10.0 if quick else 30.0)
+    except Exception as exc:  # a benchmark reports, never raises
+        return {"observer_cpu_pct": None, "observe_detail": {"note": f"observer bench failed: {exc}"}}
+
+
 def run(quick: bool = False, repeat: int = 3, only=None, soak: float | None = None, progress: bool = False) -> dict:
     out = {"machine": machine(), "quick": quick}
     groups = [("onboard", measure_onboard), ("sim", measure_sim), ("batch", measure_batch),
-              ("gcs", measure_gcs), ("flood", measure_flood), ("identify", measure_identify)]
+              ("gcs", measure_gcs), ("flood", measure_flood), ("identify", measure_identify),
+              ("observe", measure_observe)]
     for name, fn in groups:
         if only and name not in only:
             continue
