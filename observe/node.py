@@ -454,7 +454,9 @@ def _load_airframe(path: str):
             doc = tomllib.load(f)
     except FileNotFoundError:
         raise ValueError(f"{path}: no such airframe file") from None
-    except (AirframeError, tomllib.TOMLDecodeError, OSError) as exc:
+    except AirframeError as exc:      # names the file already
+        raise ValueError(str(exc)) from None
+    except (tomllib.TOMLDecodeError, OSError) as exc:
         raise ValueError(f"{path}: {exc}") from None
     motors = doc.get("motors") if isinstance(doc.get("motors"), dict) else {}
     return airframe, float(motors.get("gain", 1.0))

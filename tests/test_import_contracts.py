@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("onboard", "sim", "protocol", "groundstation", "harness", "identify")
+PACKAGES = ("onboard", "sim", "protocol", "groundstation", "harness", "identify", "observe")
 LINT_IMPORTS = Path(sys.executable).parent / "lint-imports"
 
 
@@ -40,7 +40,7 @@ def add_import(path: Path, line: str) -> None:
 def test_the_import_contracts_hold():
     done = lint_imports(ROOT)
     assert done.returncode == 0, done.stdout + done.stderr
-    assert "6 kept, 0 broken" in done.output
+    assert "8 kept, 0 broken" in done.output
 
 
 def test_sim_importing_onboard_breaks_the_contract_naming_the_import(tmp_path):
@@ -81,3 +81,12 @@ def test_the_ground_station_model_importing_textual_breaks_the_contract(tmp_path
     done = lint_imports(tree)
     assert done.returncode != 0
     assert "groundstation.model is not allowed to import textual: - groundstation.model -> textual (l." in done.output
+
+
+def test_the_controller_importing_the_observer_breaks_its_contract(tmp_path):
+    tree = copy_tree(tmp_path)
+    add_import(tree / "onboard" / "node" / "cli.py", "import observe.node  # noqa: F401")
+    done = lint_imports(tree)
+    assert done.returncode != 0
+    assert "never import it BROKEN" in done.output
+    assert "onboard.node.cli -> observe.node" in done.output
