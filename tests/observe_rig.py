@@ -70,12 +70,18 @@ class Gcs(threading.Thread):
         self.parser.robust_parsing = True
         self.messages: list = []
         self.running = True
+        self.peer = None
+        self.packer = mavlink.MAVLink(None, 255, 190)
+
+    def send(self, msg) -> None:
+        """A frame from this ground station (system 255) to the observer."""
+        self.sock.sendto(msg.pack(self.packer), self.peer)
 
     def run(self) -> None:
         while self.running:
             ready, _, _ = select.select([self.sock], [], [], 0.1)
             if ready:
-                data, _ = self.sock.recvfrom(65536)
+                data, self.peer = self.sock.recvfrom(65536)
                 now = time.monotonic()
                 self.messages.extend((now, m) for m in (self.parser.parse_buffer(data) or [])
                                      if m.get_type() != "BAD_DATA")

@@ -16,6 +16,7 @@ pytestmark = pytest.mark.slow
 
 LOG = Path(__file__).resolve().parents[2] / "shared" / "logs" / "sample_px4_events.ulg"
 SPEED = 4.0
+NEW_ROLL_P = 0.123
 # what an observer must never send an autopilot (it has no business flying it)
 FORBIDDEN = {"SET_ACTUATOR_CONTROL_TARGET", "SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED",
              "SET_POSITION_TARGET_GLOBAL_INT", "MANUAL_CONTROL", "RC_CHANNELS_OVERRIDE", "ACTUATOR_CONTROL_TARGET",
@@ -33,6 +34,10 @@ def flight():
     observer = start_observer("px4", observer_port, gcs.port)
     replay = start_replay(LOG, "px4", relay.port, "--speed", str(SPEED))
     try:
+        asked = wait_for_line(replay, "interval of message 32", 30.0)       # the last stream asked for
+        time.sleep(1.0)
+        # the ground station applies a gain through the observer, as arc-gcs autopilot apply does
+        gcs.send(mavlink.MAVLink_param_set_message(1, 1, b"MC_ROLLRATE_P", NEW_ROLL_P, mavlink.MAV_PARAM_TYPE_REAL32))
         replay_lines = wait_for_line(replay, "the log has played", 60.0)
         time.sleep(1.0)
         replay.kill()                       # the autopilot's link goes away
@@ -43,12 +48,16 @@ def flight():
         replay_out = stop(replay)
         observer_out = stop(observer)
         relay.running = gcs.running = False
-    return {"relay": relay, "gcs": gcs, "killed": killed, "replay": "".join(replay_lines) + replay_out,
+    return {"relay": relay, "gcs": gcs, "killed": killed, "replay": "".join(asked + replay_lines) + replay_out,
             "observer": "".join(observer_lines) + observer_out}
 
 
 def test_the_observer_never_commands_the_autopilot(flight):
-    sent = flight["relay"].to_vehicle
+    frames = flight["relay"].to_vehicle
+    routed = [m for m in frames if m.get_srcSystem() == 255]           # the ground station's, passed on
+    assert [m.get_type() for m in routed] == ["PARAM_SET"]
+    sent = [m for m in frames if m.get_srcSystem() != 255]
+    assert all(m.get_srcComponent() == 191 for m in sent)
     kinds = {m.get_type() for m in sent}
     assert "COMMAND_LONG" in kinds and "PARAM_REQUEST_LIST" in kinds     # it did talk to the autopilot
     assert not kinds & FORBIDDEN, kinds & FORBIDDEN
@@ -99,3 +108,12 @@ def test_the_observer_is_seen_as_a_companion_computer(flight):
     assert beats and all(m.type == mavlink.MAV_TYPE_ONBOARD_CONTROLLER for m in beats)
     autopilot_beats = [m for m in flight["gcs"].of("HEARTBEAT") if m.get_srcComponent() == 1]
     assert autopilot_beats and autopilot_beats[0].autopilot == mavlink.MAV_AUTOPILOT_PX4     # routed on
+
+
+def test_a_gain_applied_through_the_observer_is_read_back(flight):
+    gcs = flight["gcs"]
+    echoed = [m for m in gcs.of("PARAM_VALUE") if m.param_id == "MC_ROLLRATE_P" and m.get_srcComponent() == 1]
+    assert any(abs(m.param_value - NEW_ROLL_P) < 1e-6 for m in echoed)
+    rows = [m for m in gcs.of("ARC_AUTOPILOT_GAIN", after=flight["killed"]) if m.param_id == "MC_ROLLRATE_P"]
+    assert rows and abs(rows[-1].current - NEW_ROLL_P) < 1e-6      # the observer saw the new value too
+    assert "PARAM_SET MC_ROLLRATE_P = 0.123" in flight["replay"]
