@@ -36,7 +36,7 @@ def _observe(log, persona):
     gcs.start()
     port = free_port()
     observer = start_observer(persona, port, gcs.port, "--airframe", str(AIRFRAME))
-    replay = start_replay(log, persona, port, "--speed", "3", "--exit-at-end")
+    replay = start_replay(log, persona, port, "--speed", "4", "--exit-at-end")
     try:
         wait_for_line(replay, "the log has played", 60.0)
         replay.wait(10)
