@@ -16,7 +16,7 @@ Routing (docs/observe.md): everything the autopilot sends that a ground station 
 parameters (HEARTBEAT, PARAM_VALUE, PARAM_ERROR, STATUSTEXT) goes on to the GCS link; from the
 GCS only the parameter protocol addressed to the autopilot (PARAM_REQUEST_LIST/READ, PARAM_SET)
 goes on to the autopilot, byte for byte under the GCS's own ids. The observer itself sends the
-autopilot nothing but HEARTBEAT, COMMAND_LONG SET_MESSAGE_INTERVAL and parameter reads.
+autopilot nothing but COMMAND_LONG SET_MESSAGE_INTERVAL and parameter reads (PARAM_REQUEST_LIST/READ).
 """
 
 from __future__ import annotations
@@ -132,7 +132,7 @@ class Observer:
         self.job_started, self.job_final = 0.0, False
         self.next_refresh = 0.0
         self.last_duration = 0.0
-        self.told: set[str] = set()
+        self.text_id = 0                     # STATUSTEXT id of a text sent in chunks
         self.next_telemetry = 0.0
         self.stop = False
         self.refreshes = 0
@@ -144,14 +144,12 @@ class Observer:
         print(f"arc-observe: {text}", flush=True)
         data = text.encode("utf-8", "replace")
         chunks = [data[i:i + 50] for i in range(0, len(data), 50)] or [b""]
-        ident = (hash(text) & 0xFFFF) or 1 if len(chunks) > 1 else 0
+        if len(chunks) > 1 and len(chunks[-1]) == 50:
+            chunks.append(b"")               # a chunk shorter than 50 ends the text
+        self.text_id = self.text_id % 0xFFFF + 1
+        ident = self.text_id if len(chunks) > 1 else 0
         for seq, chunk in enumerate(chunks):
             self.gcs.mav.statustext_send(sev, chunk, ident, seq)
-
-    def tell_once(self, key: str, text: str, severity=None) -> None:
-        if key not in self.told:
-            self.told.add(key)
-            self.statustext(text, severity)
 
     def to_vehicle(self, msg) -> None:
         self.vehicle.mav.send(msg)

@@ -1,8 +1,8 @@
 """The live stream's messages in preallocated ring buffers, and LogSamples from them (no I/O).
 
 The receive path only appends (``StreamBuffers.add``: one row copy per message, no allocation);
-``snapshot`` copies the rows under a lock for the identification thread, which builds the
-samples with identify's mapping (identify.logs.mavlink_messages), the same code arc-identify
+``snapshot`` copies the rows for the identification worker, which builds the samples with
+identify's mapping (identify.logs.mavlink_messages), the same code arc-identify
 reads a tlog with (observe.suggest).
 """
 
