@@ -5,6 +5,7 @@
     arc-gcs [CONNECTION] cmd arm|disarm|takeoff [ALT]|land|calibrate [--wait]|stop-calibration|reset
                              |controller NAME
     arc-gcs [CONNECTION] watch [--json] [--duration S]
+    arc-gcs [CONNECTION] autopilot show [--json] | apply [--yes] [--in-flight]
     arc-gcs --replay FILE.tlog|synthetic [--speed X]     the TUI on recorded (or generated) telemetry
 
 CONNECTION: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, or a serial DEVICE:BAUD (a
@@ -23,6 +24,12 @@ kn_estimate, motor_tau (s, the rate law's actuator model), motor_tau_source ("pa
 adapting, warnings, sysid, link {packet_loss_pct, msgs_per_s, bytes_per_s, heartbeat_age_s, received,
 lost}, t. Unknown values are null (inertia_state and inertia_flags before any ARC_INERTIA).
 
+autopilot show prints the rate gains of the stock autopilot that ARC's observer reports on
+(current, ARC's suggestion, difference) and the predicted rate-loop figures per axis, once the
+observer's set is complete; autopilot apply sends the suggestion to the autopilot (PARAM_SET to
+its system and component), asks first unless --yes, refuses unless the vehicle is landed (or
+--in-flight), reads every value back and prints it. --sysid picks the autopilot's system.
+
 Exit codes: 0 success; 1 refused or failed (the vehicle said no, a value out of range, a
 file that cannot be read); 2 bad arguments or a link that cannot be opened; 3 timeout (no
 vehicle, no answer).
@@ -37,7 +44,7 @@ import time
 from groundstation.commands import ACTIONS, action, result_name
 
 DEFAULT_CONNECTION = "udpin:0.0.0.0:14550"
-SUBCOMMANDS = ("param", "cmd", "watch", "tui")
+SUBCOMMANDS = ("param", "cmd", "watch", "autopilot", "tui")
 OK, REFUSED, USAGE, TIMEOUT = 0, 1, 2, 3
 
 
@@ -51,7 +58,7 @@ class Failure(Exception):
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="arc-gcs", description=__doc__.splitlines()[0],
-                                 usage="arc-gcs [options] [CONNECTION] [param ... | cmd ... | watch ... | tui]",
+                                 usage="arc-gcs [options] [CONNECTION] [param ... | cmd ... | watch ... | autopilot ... | tui]",
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog="\n".join(__doc__.splitlines()[2:]))
     ap.add_argument("--connection", action="append", default=None, help=argparse.SUPPRESS)
@@ -96,6 +103,13 @@ def build_parser() -> argparse.ArgumentParser:
     w = sub.add_parser("watch", help="print the vehicle's state once a second")
     w.add_argument("--json", action="store_true", help="one JSON object per line (its keys: arc-gcs --help)")
     w.add_argument("--duration", type=float, default=None, help="stop after S seconds (default: until Ctrl-C)")
+    a = sub.add_parser("autopilot", help="a stock autopilot's rate gains and ARC's suggestion (from ARC's observer)")
+    asub = a.add_subparsers(dest="autopilot_command", required=True)
+    ashow = asub.add_parser("show", help="print the gains, the suggestion and the predicted figures")
+    ashow.add_argument("--json", action="store_true", help="one JSON object")
+    aapply = asub.add_parser("apply", help="send ARC's suggestion to the autopilot, read it back")
+    aapply.add_argument("--yes", action="store_true", help="send without asking")
+    aapply.add_argument("--in-flight", action="store_true", help="send even if the vehicle is not known to be landed")
     sub.add_parser("tui", help="the TUI (the default)")
     return ap
 
@@ -371,6 +385,94 @@ def _human(d: dict) -> str:
     ))
 
 
+def _observed(station, args):
+    """Wait for a complete report from an observer (of autopilot --sysid if given)."""
+    def complete():
+        ap = station.fleet.autopilot(args.sysid)
+        return ap if ap is not None and ap.complete else None
+
+    ap = station.wait(complete, args.timeout)
+    if ap is None:
+        with station.lock:
+            ap = station.fleet.autopilot(args.sysid)
+            who = f"autopilot {args.sysid}" if args.sysid is not None else "an autopilot"
+            if ap is None:
+                raise Failure(f"no ARC_AUTOPILOT_GAIN about {who} on {station.description} within "
+                              f"{args.timeout:g} s (is arc-onboard --observe running?)", TIMEOUT)
+            have = sum(1 for r in ap.gains.values())
+            raise Failure(f"the observer's report on {ap.description} is incomplete after {args.timeout:g} s: "
+                          f"{have} of {ap.count or '?'} parameters, {len(ap.axes)} axes", TIMEOUT)
+    return ap
+
+
+def _print_autopilot(station, ap, out) -> None:
+    from groundstation.autopilot import axis_table, columns, gain_table
+
+    with station.lock:
+        landed, how = ap.landed(station.clock())
+        print(f"{ap.description}, landed: {'yes' if landed else 'no'} ({how})", file=out)
+        for line in columns(gain_table(ap)):
+            print(line.rstrip(), file=out)
+        print(file=out)
+        for line in columns(axis_table(ap)):
+            print(line.rstrip(), file=out)
+        if ap.problem:
+            print(f"warning: {ap.problem}", file=out)
+
+
+def run_autopilot(station, args, out) -> int:
+    from groundstation.autopilot import APPLIED, REFUSED, summary
+
+    ap = _observed(station, args)
+    # the autopilot's own HEARTBEAT / EXTENDED_SYS_STATE say whether it is landed: give them a moment
+    station.wait(lambda: ap.heartbeat_t is not None and (ap.landed_t is not None or not ap.armed),
+                 min(args.timeout, 2.5))
+    if args.autopilot_command == "show":
+        if args.json:
+            with station.lock:
+                data = summary(ap, station.clock())
+            print(json.dumps(data, allow_nan=False, default=_json_default), file=out, flush=True)
+        else:
+            _print_autopilot(station, ap, out)
+        return OK
+    with station.lock:
+        plan = ap.plan(station.clock(), in_flight=args.in_flight)
+    for s in plan.sets:
+        current = "-" if s.current is None else f"{s.current:.4g}"
+        print(f"{s.name:<16} {current:>10} -> {s.value:.4g}", file=out)
+    if plan.refused:
+        if plan.sets and "landed" in plan.refused:
+            raise Failure(f"nothing sent: {plan.refused}; --in-flight sends anyway", REFUSED)
+        if not plan.sets and plan.unchanged:
+            print(f"nothing to apply: {plan.refused}", file=out)
+            return OK
+        raise Failure(f"nothing sent: {plan.refused}", REFUSED)
+    if not args.yes:
+        print(f"send {len(plan.sets)} change(s) to {ap.description}? [y/N] ", end="", file=out, flush=True)
+        try:
+            answer = input()
+        except (EOFError, OSError):  # no terminal to ask on
+            answer = ""
+        if answer.strip().lower() not in ("y", "yes"):
+            raise Failure("nothing sent: not confirmed (--yes sends without asking)", REFUSED)
+    sent = station.apply_autopilot(plan, ap.target_system)
+    station.wait(lambda: not ap.applying, args.timeout + 5.0)
+    refused = []
+    with station.lock:
+        for name in sent:
+            row = ap.gains[name]
+            back = "-" if row.readback is None else f"{row.readback:.4g}"
+            status = row.status if row.status in (APPLIED, REFUSED) else "no answer"
+            print(f"{name:<16} read back {back:>10}  {status}" + (f": {row.reason}" if row.reason else ""),
+                  file=out)
+            if row.status != APPLIED:
+                refused.append(name)
+    if refused:
+        raise Failure(f"{len(refused)} of {len(sent)} refused: {', '.join(refused)}", REFUSED)
+    print(f"{len(sent)} applied to {ap.description}", file=out)
+    return OK
+
+
 def run_tui(args) -> int:
     from groundstation.app import ArcGcsApp
     from groundstation.session import GroundStation
@@ -427,6 +529,8 @@ def main(argv: list[str] | None = None) -> int:
                 return run_param(station, args, sys.stdout)
             if args.command == "cmd":
                 return run_cmd(station, args, sys.stdout)
+            if args.command == "autopilot":
+                return run_autopilot(station, args, sys.stdout)
             return run_watch(station, args, sys.stdout)
         finally:
             station.stop()

@@ -8,6 +8,10 @@ parameters, set one, send a command) queue their MAVLink messages; ``Fleet.tick(
 runs retries and returns everything to send. Nothing here does I/O, reads a clock or
 imports Textual, so a test drives it with encoded frames and a fake clock.
 
+A stock autopilot that ARC's observer reports on (ARC_AUTOPILOT_GAIN / ARC_AUTOPILOT_AXIS) is an
+:class:`~groundstation.autopilot.ObservedAutopilot` in ``Fleet.autopilots``, one per observer,
+whatever the observer's and the autopilot's system ids.
+
 Series (estimates, rates, battery) are ring buffers in vehicle time (``time_boot_ms``).
 
 One vehicle's state is :mod:`groundstation.vehicle`, the link's statistics
@@ -18,6 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from groundstation.autopilot import ObservedAutopilot
 from groundstation.link_stats import LinkStats
 from groundstation.series import Series
 from groundstation.vehicle import (
@@ -39,6 +44,7 @@ __all__ = [
     "MASS_MODE_NAMES",
     "MODE_NAMES",
     "MODIFICATION_NAMES",
+    "ObservedAutopilot",
     "Series",
     "StatusText",
     "VehicleAdded",
@@ -59,6 +65,7 @@ class Fleet:
     gcs_compid: int = 190
     capacity_bps: float | None = None
     vehicles: dict[int, VehicleState] = field(default_factory=dict)
+    autopilots: dict[tuple[int, int], ObservedAutopilot] = field(default_factory=dict)  # by observer (sys, comp)
     link: LinkStats = field(init=False)
     _ignored: set[int] = field(default_factory=set)
 
@@ -77,9 +84,11 @@ class Fleet:
         except TypeError:
             nbytes = 0
         self.link.on_frame(now, nbytes, sysid, compid, msg.get_seq(), msg.get_signed())
-        if sysid == self.gcs_sysid or sysid in self._ignored:
+        if sysid == self.gcs_sysid:
             return []
-        events: list = []
+        events: list = self._autopilots(msg, kind, sysid, compid, now)
+        if sysid in self._ignored:
+            return events
         vehicle = self.vehicles.get(sysid)
         if vehicle is None:
             if kind == "HEARTBEAT" and msg.type in NOT_VEHICLES:
@@ -92,12 +101,38 @@ class Fleet:
         events += vehicle.handle(msg, now)
         return events
 
+    def _autopilots(self, msg, kind: str, sysid: int, compid: int, now: float) -> list:
+        """Feed the observed autopilots: the observer's reports, and the autopilot's own state and answers."""
+        if kind in ("ARC_AUTOPILOT_GAIN", "ARC_AUTOPILOT_AXIS") and (sysid, compid) not in self.autopilots:
+            self.autopilots[(sysid, compid)] = ObservedAutopilot((sysid, compid))
+        events: list = []
+        for ap in self.autopilots.values():
+            if (sysid, compid) == ap.observer or ap.is_autopilot(sysid, compid):
+                events += ap.handle(msg, now)
+        return events
+
+    def autopilot(self, sysid: int | None = None) -> ObservedAutopilot | None:
+        """The observed autopilot of system ``sysid`` (or whose observer is that system); None: the first."""
+        aps = [self.autopilots[k] for k in sorted(self.autopilots)]
+        if sysid is not None:
+            for ap in aps:
+                if ap.target_system == sysid:
+                    return ap
+            for ap in aps:
+                if ap.observer[0] == sysid:
+                    return ap
+            return None
+        named = [ap for ap in aps if ap.target_system is not None]
+        return (named or aps or [None])[0]
+
     def tick(self, now: float) -> list:
         """Retries and queued requests of every vehicle: the messages to send now."""
         out: list = []
         for vehicle in self.vehicles.values():
             out += vehicle.params.tick(now)
             out += vehicle.commands.tick(now)
+        for ap in self.autopilots.values():
+            out += ap.tick(now)
         return out
 
     def events(self, now: float) -> list:
@@ -106,6 +141,8 @@ class Fleet:
         for vehicle in self.vehicles.values():
             out += vehicle.params.take_events()
             out += vehicle.commands.take_events()
+        for ap in self.autopilots.values():
+            out += ap.take_events()
         return out
 
     @property

@@ -8,7 +8,8 @@ results, new vehicles, link up/down) in that thread: the TUI forwards them with
 ``post_message``; the CLI waits on the model with :meth:`GroundStation.wait`.
 
 Nothing here imports Textual. The actions (``fetch_params``, ``set_param``, ``run``) are
-safe to call from any thread.
+safe to call from any thread; so are ``autopilot_plan`` and ``apply_autopilot`` (the observed
+autopilot's gains, :mod:`groundstation.autopilot`).
 """
 from __future__ import annotations
 
@@ -250,3 +251,19 @@ class GroundStation:
             return self.set_param(sysid, what, arg)
         with self.lock:
             return self.fleet.vehicles[sysid].commands.send(act.id, what, arg, self.clock())
+
+    def autopilot_plan(self, sysid: int | None = None, *, in_flight: bool = False):
+        """The plan applying ARC's suggestion to the observed autopilot ``sysid`` (None: the first) takes."""
+        from groundstation.autopilot import ApplyPlan
+
+        with self.lock:
+            ap = self.fleet.autopilot(sysid)
+            if ap is None:
+                return ApplyPlan(refused="no observer has reported an autopilot")
+            return ap.plan(self.clock(), in_flight=in_flight)
+
+    def apply_autopilot(self, plan, sysid: int | None = None) -> list[str]:
+        """Send ``plan``'s PARAM_SETs to the observed autopilot; the names sent (none for a refused plan)."""
+        with self.lock:
+            ap = self.fleet.autopilot(sysid)
+            return [] if ap is None else ap.apply(plan, self.clock())
