@@ -3,8 +3,9 @@
 Screens (tabs, one module each in :mod:`groundstation.tabs`): 1 Overview (estimates, vehicle,
 link, inertia plot), 2 Tracking (reference vs measured rate of one axis, thesis fig. 5.14 bottom,
 and the mass estimate with its 2-sigma band), 3 Params (the vehicle's parameters: filter, edit
-with validation, files, defaults), 4 Messages (STATUSTEXT and command results). ``?`` lists
-every key.
+with validation, files, defaults), 4 Messages (STATUSTEXT and command results), 5 Autopilot (a
+stock autopilot's rate gains beside ARC's suggestion from the observer, applied after a
+confirmation). ``?`` lists every key.
 
 This module wires them: the links and their events, the selected vehicle, the top bar, the
 keys that work on every tab, the command palette and the help screen. The link thread never
@@ -26,6 +27,7 @@ from textual.message import Message
 from textual.widgets import Footer, Input, TabbedContent, Tabs
 
 from groundstation import views
+from groundstation.autopilot import APPLIED, REFUSED, ApplyEvent
 from groundstation.commands import ACTIONS, Action, CommandEvent, result_name
 from groundstation.model import StatusText, VehicleAdded, VehicleState
 from groundstation.params import FAILED, FetchEvent, ParamEvent
@@ -237,6 +239,11 @@ class ArcGcsApp(App):
         elif isinstance(event, FetchEvent):
             if event.status == FAILED:
                 self.notify(f"parameter fetch: {event.reason}", severity="error")
+        elif isinstance(event, ApplyEvent):
+            if event.status in (APPLIED, REFUSED):
+                back = "" if event.value is None else f" = {event.value:g}"
+                self.notify(f"{event.name}{back} {event.status}" + (f": {event.reason}" if event.reason else ""),
+                            title="Autopilot", severity="information" if event.status == APPLIED else "error")
         elif isinstance(event, LinkEvent):
             self.notify(f"link {'up' if event.up else 'down'}: {event.description}",
                         severity="information" if event.up else "warning")

@@ -46,6 +46,39 @@ FIGURES = {0: (1250.0, 0.031, 0.4, 0.93, (0.082, 3.1, 62.0), (0.055, 6.2, 55.0))
            1: (1180.0, 0.033, 0.5, 0.91, (0.090, 2.4, 64.0), (0.058, 5.8, 56.0))}
 
 
+def autopilot_messages(mav, in_air: bool = False) -> list:
+    """The autopilot's HEARTBEAT and EXTENDED_SYS_STATE."""
+    armed = mavlink.MAV_MODE_FLAG_SAFETY_ARMED if in_air else 0
+    landed = mavlink.MAV_LANDED_STATE_IN_AIR if in_air else mavlink.MAV_LANDED_STATE_ON_GROUND
+    return [mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
+                                 mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | armed, 0, mavlink.MAV_STATE_ACTIVE),
+            mav.extended_sys_state_encode(0, landed)]
+
+
+def observer_messages(mav, values, t_ms: int, heartbeat: bool = True) -> list:
+    """The observer's reports: ARC_AUTOPILOT_GAIN of every parameter (``values``: the autopilot's), then
+    ARC_AUTOPILOT_AXIS of every axis."""
+    out = []
+    if heartbeat:
+        out.append(mav.heartbeat_encode(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                        mavlink.MAV_STATE_ACTIVE))
+    names = list(values)
+    for i, name in enumerate(names):
+        axis = AXIS_OF[name[3:].split("RATE")[0]]
+        out.append(mav.arc_autopilot_gain_encode(t_ms, 1, 1, param_id_bytes(name), float(values[name]),
+                                                 SUGGESTED[name], axis, i, len(names), mavlink.MAV_AUTOPILOT_PX4))
+    for axis in range(3):
+        if axis in FIGURES:
+            eff, tau, damp, r2, cur, sug = FIGURES[axis]
+            flags, reason = 31, b""
+        else:
+            eff = tau = damp = r2 = math.nan
+            cur = sug = (math.nan,) * 3
+            flags, reason = 0, b"yaw not excited enough"
+        out.append(mav.arc_autopilot_axis_encode(t_ms, axis, flags, eff, tau, damp, r2, *cur, *sug, reason))
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("port", type=int)
@@ -57,41 +90,20 @@ def main() -> int:
     autopilot = link.mav
     observer = mavlink.MAVLink(link, srcSystem=1, srcComponent=mavlink.MAV_COMP_ID_ONBOARD_COMPUTER)
     server = ParamServer(px4_table(args.p_max), system_id=1, component_id=1)
-    names = [p.name for p in server.table]
     t0 = time.monotonic()
     next_hb = next_report = 0.0
     while time.monotonic() - t0 < args.duration:
         now = time.monotonic()
-        t_ms = int((now - t0) * 1000)
         try:
             if now >= next_hb:
                 next_hb = now + 0.5
-                armed = mavlink.MAV_MODE_FLAG_SAFETY_ARMED if args.in_air else 0
-                autopilot.send(autopilot.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
-                                                          mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | armed, 0,
-                                                          mavlink.MAV_STATE_ACTIVE))
-                landed = mavlink.MAV_LANDED_STATE_IN_AIR if args.in_air else mavlink.MAV_LANDED_STATE_ON_GROUND
-                autopilot.send(autopilot.extended_sys_state_encode(0, landed))
-                observer.send(observer.heartbeat_encode(mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
-                                                        mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE))
+                for msg in autopilot_messages(autopilot, args.in_air):
+                    autopilot.send(msg)
+                observer.send(observer_messages(observer, {}, 0)[0])  # its HEARTBEAT
             if now >= next_report:
                 next_report = now + 0.25
-                for i, name in enumerate(names):
-                    axis = AXIS_OF[name[3:].split("RATE")[0]]
-                    observer.send(observer.arc_autopilot_gain_encode(
-                        t_ms, 1, 1, param_id_bytes(name), float(server.values[name]), SUGGESTED[name], axis, i,
-                        len(names), mavlink.MAV_AUTOPILOT_PX4))
-                for axis in range(3):
-                    if axis in FIGURES:
-                        eff, tau, damp, r2, cur, sug = FIGURES[axis]
-                        flags = 1 | 2 | 4 | 8 | 16
-                        reason = b""
-                    else:
-                        eff = tau = damp = r2 = math.nan
-                        cur = sug = (math.nan,) * 3
-                        flags, reason = 0, b"yaw not excited enough"
-                    observer.send(observer.arc_autopilot_axis_encode(t_ms, axis, flags, eff, tau, damp, r2, *cur, *sug,
-                                                                     reason))
+                for msg in observer_messages(observer, server.values, int((now - t0) * 1000), heartbeat=False):
+                    observer.send(msg)
         except OSError:
             pass  # the ground station is not listening yet
         msg = link.recv_match(blocking=True, timeout=0.02)
@@ -103,3 +115,19 @@ def main() -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
+
+
+def records(duration: float = 2.0, *, in_air: bool = False, values=None) -> list[tuple[float, bytes]]:
+    """Encoded frames ``(t_s, frame)`` of the autopilot and the observer for ``duration`` s (2 Hz), for
+    in-process ground stations (groundstation.replay.replayed_station)."""
+    from groundstation.replay import pack
+
+    values = values or {p.name: p.default for p in px4_table()}
+    ap_mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    obs_mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=mavlink.MAV_COMP_ID_ONBOARD_COMPUTER)
+    out = []
+    for k in range(int(duration * 2) + 1):
+        t = 0.5 * k
+        out += [(t, pack(m, ap_mav)) for m in autopilot_messages(ap_mav, in_air)]
+        out += [(t, pack(m, obs_mav)) for m in observer_messages(obs_mav, values, int(t * 1000))]
+    return out

@@ -6,6 +6,7 @@ from rich.text import Text
 from textual.app import ComposeResult
 from textual.widgets import RichLog
 
+from groundstation.autopilot import APPLIED, REFUSED, ApplyEvent
 from groundstation.commands import CommandEvent
 from groundstation.params import FAILED, ParamEvent
 from groundstation.tabs.base import ArcTab
@@ -57,6 +58,12 @@ class MessagesTab(ArcTab):
             elif state.status == "in progress":
                 pct = "" if state.progress is None else f" {state.progress} %"
                 self.write(event.sysid, Text(f"{state.action}: in progress{pct}", style="cyan"))
+        elif isinstance(event, ApplyEvent):
+            if event.status in (APPLIED, REFUSED):
+                back = "" if event.value is None else f" = {format_value(event.value)}"
+                why = f": {event.reason}" if event.reason else ""
+                self.write(event.sysid, Text(f"autopilot {event.name}{back} {event.status}{why}",
+                                             style="green" if event.status == APPLIED else "red"))
         elif isinstance(event, ParamEvent):
             if event.status == FAILED:
                 self.write(event.sysid, Text(f"{event.name}: {event.reason}", style="red"))
