@@ -421,7 +421,7 @@ def _print_autopilot(station, ap, out) -> None:
 
 
 def run_autopilot(station, args, out) -> int:
-    from groundstation.autopilot import APPLIED, REFUSED, summary
+    from groundstation import autopilot as model
 
     ap = _observed(station, args)
     # the autopilot's own HEARTBEAT / EXTENDED_SYS_STATE say whether it is landed: give them a moment
@@ -430,7 +430,7 @@ def run_autopilot(station, args, out) -> int:
     if args.autopilot_command == "show":
         if args.json:
             with station.lock:
-                data = summary(ap, station.clock())
+                data = model.summary(ap, station.clock())
             print(json.dumps(data, allow_nan=False, default=_json_default), file=out, flush=True)
         else:
             _print_autopilot(station, ap, out)
@@ -462,13 +462,15 @@ def run_autopilot(station, args, out) -> int:
         for name in sent:
             row = ap.gains[name]
             back = "-" if row.readback is None else f"{row.readback:.4g}"
-            status = row.status if row.status in (APPLIED, REFUSED) else "no answer"
+            status = row.status if row.status in (model.APPLIED, model.REFUSED) else "no answer"
             print(f"{name:<16} read back {back:>10}  {status}" + (f": {row.reason}" if row.reason else ""),
                   file=out)
-            if row.status != APPLIED:
+            if row.status != model.APPLIED:
                 refused.append(name)
     if refused:
-        raise Failure(f"{len(refused)} of {len(sent)} refused: {', '.join(refused)}", REFUSED)
+        unanswered = any(ap.gains[n].status in (model.PENDING, model.READING) for n in refused)
+        raise Failure(f"{len(refused)} of {len(sent)} refused: {', '.join(refused)}",
+                      TIMEOUT if unanswered else REFUSED)
     print(f"{len(sent)} applied to {ap.description}", file=out)
     return OK
 
