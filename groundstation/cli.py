@@ -468,7 +468,8 @@ def run_autopilot(station, args, out) -> int:
             if row.status != model.APPLIED:
                 refused.append(name)
     if refused:
-        unanswered = any(ap.gains[n].status in (model.PENDING, model.READING) for n in refused)
+        unanswered = all(ap.gains[n].status in (model.PENDING, model.READING) or "no answer" in ap.gains[n].reason
+                         for n in refused)  # only silence: a timeout, not a refusal
         raise Failure(f"{len(refused)} of {len(sent)} refused: {', '.join(refused)}",
                       TIMEOUT if unanswered else REFUSED)
     print(f"{len(sent)} applied to {ap.description}", file=out)
