@@ -79,3 +79,22 @@ def test_help(snap_compare):
 
 def test_takeoff_prompt(snap_compare):
     assert snap_compare(app(), terminal_size=SIZE, run_before=keys("t"))
+
+
+def autopilot_app():
+    """A PX4 autopilot and the observer's report about it (tests/px4_standin.py), replayed."""
+    from groundstation.replay import FakeVehicle
+    from tests.px4_standin import px4_table, records
+
+    station, _clock = replayed_station(records(), vehicle=FakeVehicle(1, table=px4_table(0.22)))
+    return ArcGcsApp(station, start_link=False, blink=False)
+
+
+def test_autopilot(snap_compare):
+    """The autopilot's gains beside ARC's suggestion, the predicted figures, yaw without a suggestion."""
+    assert snap_compare(autopilot_app(), terminal_size=SIZE, run_before=keys("5"))
+
+
+def test_autopilot_confirm(snap_compare):
+    """Apply asks first, listing every change."""
+    assert snap_compare(autopilot_app(), terminal_size=SIZE, run_before=keys("5", "g"))

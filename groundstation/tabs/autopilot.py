@@ -127,9 +127,10 @@ class AutopilotTab(ArcTab):
     @staticmethod
     def _gains(rows) -> Table:
         table = Table(box=None, padding=(0, 1), pad_edge=False, header_style="bold", expand=False)
-        for i, head in enumerate(rows[0]):
-            table.add_column(head, justify="right" if 2 <= i <= 5 else "left", no_wrap=True,
-                             overflow="ellipsis")
+        last = len(rows[0]) - 1
+        for i, head in enumerate(rows[0]):  # every column keeps its width; the status is cut if it must be
+            table.add_column(head, justify="right" if 2 <= i <= 5 else "left", no_wrap=True, overflow="ellipsis",
+                             min_width=None if i == last else max(len(r[i]) for r in rows))
         for name, axis, cur, sug, diff, back, status in rows[1:]:
             table.add_row(name, axis, cur, Text(sug, style="bold" if sug != "-" else "dim"),
                           Text(diff, style=_diff_style(diff)), back, Text(status, style=_status_style(status)))
