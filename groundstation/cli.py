@@ -385,13 +385,20 @@ def _human(d: dict) -> str:
     ))
 
 
-def _observed(station, args):
-    """Wait for a complete report from an observer (of autopilot --sysid if given)."""
+def _observed(station, args, suggestion: bool = False):
+    """Wait for a complete report from an observer (of autopilot --sysid if given); with ``suggestion``,
+    for one that offers a suggestion (the observer may still be identifying) until the timeout."""
     def complete():
         ap = station.fleet.autopilot(args.sysid)
-        return ap if ap is not None and ap.complete else None
+        if ap is None or not ap.complete:
+            return None
+        return ap if not suggestion or any(r.suggested is not None for r in ap.gains.values()) else None
 
     ap = station.wait(complete, args.timeout)
+    if ap is None and suggestion:
+        with station.lock:
+            ap = station.fleet.autopilot(args.sysid)
+            ap = ap if ap is not None and ap.complete else None  # complete, without a suggestion: said below
     if ap is None:
         with station.lock:
             ap = station.fleet.autopilot(args.sysid)
@@ -423,7 +430,7 @@ def _print_autopilot(station, ap, out) -> None:
 def run_autopilot(station, args, out) -> int:
     from groundstation import autopilot as model
 
-    ap = _observed(station, args)
+    ap = _observed(station, args, suggestion=args.autopilot_command == "apply")
     # the autopilot's own HEARTBEAT / EXTENDED_SYS_STATE say whether it is landed: give them a moment
     station.wait(lambda: ap.heartbeat_t is not None and (ap.landed_t is not None or not ap.armed),
                  min(args.timeout, 2.5))

@@ -87,13 +87,16 @@ class Fleet:
         if sysid == self.gcs_sysid:
             return []
         events: list = self._autopilots(msg, kind, sysid, compid, now)
+        autopilot_beat = kind == "HEARTBEAT" and msg.type not in NOT_VEHICLES
         if sysid in self._ignored:
-            return events
+            if not autopilot_beat:
+                return events
+            self._ignored.discard(sysid)  # a companion came first; this is the autopilot beside it
         vehicle = self.vehicles.get(sysid)
         if vehicle is None:
             if kind == "HEARTBEAT" and msg.type in NOT_VEHICLES:
                 self._ignored.add(sysid)  # another ground station or companion: not a vehicle
-                return []
+                return events
             vehicle = self.vehicles[sysid] = VehicleState(sysid, gcs_sysid=self.gcs_sysid, gcs_compid=self.gcs_compid)
             events.append(VehicleAdded(sysid))
         if kind == "HEARTBEAT" and compid != vehicle.compid and vehicle.heartbeats and msg.type in NOT_VEHICLES:

@@ -203,3 +203,16 @@ def test_an_observer_on_its_own_system_is_not_a_vehicle_but_its_autopilot_is_fou
     assert 7 not in b.fleet.vehicles and 1 in b.fleet.vehicles
     assert b.fleet.autopilot(1) is b.fleet.autopilot(7) is b.fleet.autopilot() is b.ap
     assert b.fleet.autopilot(3) is None
+
+
+def test_a_companion_heard_first_does_not_hide_the_autopilot_of_its_system():
+    fleet = Fleet()
+    enc = mavlink.MAVLink(None)
+    companion = enc.heartbeat_encode(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, 0, 0, 0, 4)
+    px4 = enc.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 4)
+    for m in decoded([companion], OBSERVER[0:1] + (191,)):
+        fleet.handle(m, 0.0)
+    assert fleet.vehicles == {}
+    for m in decoded([px4], (7, 1)) + decoded([companion], (7, 191)):
+        fleet.handle(m, 0.1)
+    assert list(fleet.vehicles) == [7] and fleet.vehicles[7].compid == 1
