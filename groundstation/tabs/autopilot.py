@@ -12,7 +12,7 @@ from rich.table import Table
 from rich.text import Text
 from textual.app import ComposeResult
 from textual.binding import Binding
-from textual.containers import Horizontal
+from textual.containers import Horizontal, VerticalScroll
 from textual.widgets import Button, Checkbox, Static
 
 from groundstation import views
@@ -44,11 +44,12 @@ class AutopilotTab(ArcTab):
     TITLE = "5 Autopilot"
     TAB_CSS = """
     #ap-title { height: 2; padding: 0 1; }
-    #ap-gains { height: auto; max-height: 1fr; padding: 0 1; }
+    #ap-gains-box { height: 1fr; }
+    #ap-gains { height: auto; padding: 0 1; }
     #ap-axes { height: auto; padding: 0 1; margin-top: 1; }
-    #ap-controls { height: 3; }
-    #ap-controls Checkbox { width: auto; border: none; }
-    #ap-controls Button { width: auto; min-width: 20; }
+    #ap-controls { height: 1; margin-top: 1; padding: 0 1; }
+    #ap-controls Button { width: auto; margin-right: 2; }
+    #ap-controls Checkbox { width: auto; }
     """
     BINDINGS = [
         Binding("g", "apply", "Apply suggestion", tooltip="Apply ARC's suggestion to the autopilot (asks first)"),
@@ -61,11 +62,12 @@ class AutopilotTab(ArcTab):
 
     def compose(self) -> ComposeResult:
         yield TextView(id="ap-title")
-        yield Static(id="ap-gains")
+        with VerticalScroll(id="ap-gains-box", can_focus=False):  # a long set scrolls (mouse wheel)
+            yield Static(id="ap-gains")
         yield Static(id="ap-axes")
         with Horizontal(id="ap-controls"):
-            yield Button("Apply suggestion", id="ap-apply", variant="primary")
-            yield Checkbox("apply in flight (override)", id="ap-override")
+            yield Button("Apply suggestion (g)", id="ap-apply", variant="primary", compact=True)
+            yield Checkbox("apply in flight (override, o)", id="ap-override", compact=True)
 
     # ------------------------------------------------------------ the tab's part of the app
 
@@ -93,7 +95,7 @@ class AutopilotTab(ArcTab):
         if ap is None:
             return {}
         landed, how = ap.landed(self.gcs.station.clock())
-        return {"title": ap.description, "landed": landed, "how": how, "complete": ap.complete,
+        return {"title": ap.description, "observer": "%d/%d" % ap.observer, "landed": landed, "how": how, "complete": ap.complete,
                 "count": ap.count, "have": len(ap.gains), "gains": gain_table(ap), "axes": axis_table(ap),
                 "problem": ap.problem}
 
@@ -119,7 +121,9 @@ class AutopilotTab(ArcTab):
         elif data["problem"]:
             text.append(data["problem"], style="red")
         else:
-            text.append("current | ARC's suggestion | difference | read back after apply", style="dim")
+            offered = sum(1 for r in data["gains"][1:] if r[3] != "-")
+            text.append(f"{data['count']} rate parameters from the observer {data['observer']}, "
+                        f"{offered} with a suggestion", style="dim")
         title.show(text)
         self.query_one("#ap-gains", Static).update(self._gains(data["gains"]))
         self.query_one("#ap-axes", Static).update(self._axes(data["axes"]))
