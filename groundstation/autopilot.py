@@ -278,7 +278,7 @@ class ObservedAutopilot:
         if self.armed is False:
             return True, "disarmed"
         if self.armed:
-            return False, "unknown: armed, and no landed state (EXTENDED_SYS_STATE) from the autopilot"
+            return False, "unknown: armed, no landed state (EXTENDED_SYS_STATE)"
         return False, "unknown"
 
     @property
