@@ -69,6 +69,8 @@ _HOVER_MASS = MassMode.HOVER
 _ZERO3 = (0.0, 0.0, 0.0)
 _NO_MEMO = (None, None, None)
 _INFO, _NOTICE, _WARNING = Severity.INFO, Severity.NOTICE, Severity.WARNING
+RECALIBRATE_CHANGE = 0.25   # a learnt motor T this far (relative) from the law's restarts the manoeuvre
+RECALIBRATE_MAX = 2         # restarts per process: the manoeuvre cannot be kept from finishing
 
 
 class OnboardCore(VehicleState, Commanding):
@@ -93,6 +95,7 @@ class OnboardCore(VehicleState, Commanding):
         self.motor_tau_auto = p["ARC_MOT_TAU"] < 0.0
         self.motor_tau = self.motor_tau_learner.best if self.motor_tau_auto else p["ARC_MOT_TAU"]
         self.motor_tau_source = 0    # ARC_MOTOR_TAU_SOURCE of motor_tau: 0 parameter (or prior), 1 ESC, 2 rates
+        self.calibration_restarts = 0  # manoeuvres restarted for a new motor T
 
         # Algorithms.
         self.mrac = RateMRAC(k_gain=p["ARC_K"], gamma=p["ARC_GAMMA"], ref_tau=p["ARC_REF_TAU"],
@@ -463,13 +466,27 @@ class OnboardCore(VehicleState, Commanding):
         if self.t < learner.next_evaluation:
             return
         learner.evaluate(self.t, speeds_meas is not None)
-        if self.motor_tau_auto and not self.supervisor.calibrating:
-            tau = learner.proposal(self.motor_tau)
-            if tau is not None:
-                self.motor_tau = tau
-                self.motor_tau_source = learner.source
-                self.mrac.set_actuator_tau(tau)
-                self.statustext(_INFO, f"ARC: motor T {1000.0 * tau:.0f} ms ({SOURCE_NAMES[learner.source]})")
+        if not self.motor_tau_auto:
+            return
+        tau = learner.proposal(self.motor_tau)
+        if tau is None:
+            return
+        calibrating = self.supervisor.calibrating
+        # Inside the manoeuvre only a large change is taken, and the manoeuvre starts again: what
+        # the law learnt so far was filtered with the wrong actuator model (a T 5x off biases J by
+        # 5-25 %); a small change waits for the manoeuvre's end.
+        restart = (calibrating and abs(tau - self.motor_tau) > RECALIBRATE_CHANGE * self.motor_tau
+                   and self.calibration_restarts < RECALIBRATE_MAX)
+        if calibrating and not restart:
+            return
+        self.motor_tau = tau
+        self.motor_tau_source = learner.source
+        self.mrac.set_actuator_tau(tau)
+        self.statustext(_INFO, f"ARC: motor T {1000.0 * tau:.0f} ms ({SOURCE_NAMES[learner.source]})")
+        if restart:
+            self.calibration_restarts += 1
+            self.supervisor.start_calibration(self.t, self.supervisor.calibration_duration)
+            self.statustext(_INFO, "ARC: calibration restarted with the new motor T")
 
     def _model_speeds(self):
         """Rotor speeds the motor model predicts for the commands (gain x unit-gain PT1)."""
