@@ -35,7 +35,7 @@ from onboard.control.attitude_hold import AttitudeHold
 from onboard.control.baseline import ProportionalRateController
 from onboard.control.motor_gain import MotorGainEstimator
 from onboard.control.mrac import RateMRAC
-from onboard.control.rate_controller import build_rate_controller
+from onboard.control.rate_controller import build_rate_controller, rate_gain, torque_authority
 from onboard.estimation.drift_monitor import DriftMonitor
 from onboard.estimation.excitation_monitor import ExcitationHold, ExcitationMonitor
 from onboard.estimation.mass_estimator import MassEstimator, MassMode
@@ -95,7 +95,7 @@ class OnboardCore(VehicleState, Commanding):
         self.motor_tau_source = 0    # ARC_MOTOR_TAU_SOURCE of motor_tau: 0 parameter (or prior), 1 ESC, 2 rates
 
         # Algorithms.
-        self.mrac = RateMRAC(k_gain=p["ARC_K"], gamma=p["ARC_GAMMA"], ref_tau=p["ARC_REF_TAU"],
+        self.mrac = RateMRAC(k_gain=self._k_gain(), gamma=p["ARC_GAMMA"], ref_tau=p["ARC_REF_TAU"],
                              actuator_tau=self.motor_tau, n_params=int(p["ARC_PARAMS"]),
                              norm_margin=p["ARC_NORM"], damping=bool(p["ARC_DAMP"]))
         self.mrac.set_damping_bounds(*damping_bounds(self.allocator))
@@ -162,6 +162,14 @@ class OnboardCore(VehicleState, Commanding):
         self.max_thrust = self.allocator.max_thrust
         if hasattr(self, "mrac"):
             self.mrac.set_damping_bounds(*damping_bounds(self.allocator))
+            if self.params["ARC_K"] < 0.0:   # the automatic K follows the torque authority
+                self.mrac.set_gains(self._k_gain(), self.params["ARC_GAMMA"])
+                self._build_rate_controller()
+
+    def _k_gain(self) -> list:
+        """K per axis: ARC_K, or (ARC_K < 0) ARC_K_TIME times the torque authority per axis."""
+        p = self.params
+        return rate_gain(p["ARC_K"], p["ARC_K_TIME"], torque_authority(self.allocator))
 
     def _mass_kn(self) -> float:
         """The thrust constant of the mass estimator: MASS_KN when set (thesis 6.3 case II), else allocation's."""
@@ -175,8 +183,8 @@ class OnboardCore(VehicleState, Commanding):
         """Push an accepted parameter value into the algorithms (the one place that does)."""
         p = self.params
         p[name] = value
-        if name in ("ARC_K", "ARC_GAMMA"):
-            self.mrac.set_gains(p["ARC_K"], p["ARC_GAMMA"])
+        if name in ("ARC_K", "ARC_K_TIME", "ARC_GAMMA"):
+            self.mrac.set_gains(self._k_gain(), p["ARC_GAMMA"])
             self._build_rate_controller()
         elif name in ("ARC_CAL_AXES", "ARC_CAL_SHAPE", "ARC_CAL_LOOP"):
             self.manoeuvre = manoeuvre(self.test_stand, p["ARC_CAL_AXES"], p["ARC_CAL_SHAPE"], p["ARC_CAL_LOOP"])

@@ -103,7 +103,8 @@ def _int(name, default, lo, hi, description, choices=(), **kw) -> ParamDef:
 
 PARAMS: tuple[ParamDef, ...] = (
     # Adaptive rate controller
-    _real("ARC_K", 1.0, 0.0, 100.0, "Nm/(rad/s)", "Controller gain K of the MRAC control law (eq. 5.21)"),
+    _real("ARC_K", -1.0, -1.0, 100.0, "Nm/(rad/s)", "Controller gain K of the MRAC control law (eq. 5.21); < 0 (default -1): per axis ARC_K_TIME times the airframe's torque authority on that axis (docs/adaptation.md sec. 7)"),
+    _real("ARC_K_TIME", 0.7, 0.01, 10.0, "s", "Automatic K (ARC_K < 0): K_i = ARC_K_TIME x the torque authority on axis i at half the maximum thrust, so a rate error of 1/ARC_K_TIME rad/s asks for the whole authority"),
     _real("ARC_GAMMA", 1.0, 0.0, 1000.0, "", "Adaptation gain Gamma of the adaptation law (eq. 5.20)"),
     _real("ARC_NORM", 0.25, 0.0, 1.0, "", "Normalised adaptation: fraction of the adaptation loop's stability limit (K over the motor lag) the law may use whatever Gamma; 0 the thesis's plain law"),
     _int("ARC_CTRL", 1, 0, 2, "Rate controller", choices=((0, "P baseline"), (1, "MRAC"), (2, "composite"))),

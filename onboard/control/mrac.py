@@ -205,11 +205,20 @@ class RateMRAC:
             k = self.k_gain
             g = [g[c] * (k[c] if c < 3 else k_min) / K_REF for c in range(self.n_params)]
         self._gamma_law = g
-        self._gamma_floor = REGRESSOR_FLOOR * REGRESSOR_FLOOR * sum(g)
+        # m^2 weighs column c by K_min / K_c: kappa is the limit of the axis with the smallest K,
+        # and column c's own limit is K_c / K_min times larger (c K_c / tau), so with K per axis
+        # (ARC_K < 0: K follows each axis's torque authority) a weak yaw gain does not throttle
+        # roll and pitch.  With equal K the weights are exactly 1: the law as before.
+        wn = [1.0 if k[c] <= 0.0 else k_min / k[c] for c in range(3)] if self.norm_margin > 0.0 else [1.0] * 3
+        gn = [g[c] * (wn[c] if c < 3 else 1.0) for c in range(self.n_params)]
+        self._gamma_norm = gn
+        self._gamma_floor = REGRESSOR_FLOOR * REGRESSOR_FLOOR * sum(gn)
         # the damping and bias columns' Gamma from axis i's inertia column (already per unit of K)
         self._damp = self.damp_enabled
         self._gamma_damp = [DAMP_GAMMA * g[i] for i in range(3)]
         self._gamma_bias = [BIAS_GAMMA * g[i] for i in range(3)]
+        self._norm_damp = [x * wn[i] for i, x in enumerate(self._gamma_damp)]
+        self._norm_bias = [x * wn[i] for i, x in enumerate(self._gamma_bias)]
         # -Gamma dt of the six columns, the per-step factors of their Euler step
         self._damp_step = tuple(-x * dt for x in self._gamma_damp + self._gamma_bias)
 
@@ -342,10 +351,11 @@ class RateMRAC:
                     jm = j2
                 if jm > 0.0 and self._kappa_damp < kap * jm:
                     kap = self._kappa_damp / jm
-                n2 = (g[0] * (g0 * g0 + g3 * g3 + g6 * g6) + g[1] * (g1 * g1 + g4 * g4 + g7 * g7)
-                      + g[2] * (g2 * g2 + g5 * g5 + g8 * g8) + self._gamma_floor)
+                gn = self._gamma_norm
+                n2 = (gn[0] * (g0 * g0 + g3 * g3 + g6 * g6) + gn[1] * (g1 * g1 + g4 * g4 + g7 * g7)
+                      + gn[2] * (g2 * g2 + g5 * g5 + g8 * g8) + self._gamma_floor)
                 if damp:
-                    gd, gb = self._gamma_damp, self._gamma_bias
+                    gd, gb = self._norm_damp, self._norm_bias
                     n2 = n2 + (gd[0] * h0 * h0 + gd[1] * h1 * h1 + gd[2] * h2 * h2
                                + (gb[0] + gb[1] + gb[2]) * h3 * h3)
                 m = kap / (kap + n2)
@@ -462,10 +472,11 @@ class RateMRAC:
                 b_step = [cs[3 + i] * h[3] * e[i] for i in range(3)]
             if self._kappa_lag > 0.0:
                 kap = self.rate_bound(j)
+                gn, nd, nb = self._gamma_norm, self._norm_damp, self._norm_bias
                 n2 = self._gamma_floor + sum(
-                    g[c] * (ff[c] * ff[c] + ff[n + c] * ff[n + c] + ff[2 * n + c] * ff[2 * n + c]) for c in range(n))
+                    gn[c] * (ff[c] * ff[c] + ff[n + c] * ff[n + c] + ff[2 * n + c] * ff[2 * n + c]) for c in range(n))
                 if damp:
-                    n2 += sum(gd[i] * h[i] * h[i] + gb[i] * h[3] * h[3] for i in range(3))
+                    n2 += sum(nd[i] * h[i] * h[i] + nb[i] * h[3] * h[3] for i in range(3))
                 m = kap / (kap + n2)
                 self.norm_scale = m
                 step = [x * m for x in step]

@@ -15,6 +15,23 @@ from onboard.estimation.torque_bound import TorqueBound, TorqueCapacity
 GYRO_NOISE = 0.005  # rad/s, the gyro noise the angular-acceleration filter assumes (its R)
 
 
+def torque_authority(allocator) -> tuple:
+    """(L, M, N) Nm: the torque the airframe delivers about each axis alone at half its maximum
+    collective thrust (TorqueCapacity.per_axis), a property of the geometry, kn and the speed
+    limits only (no mass, no inertia)."""
+    return TorqueCapacity.from_allocator(allocator).per_axis(0.5 * allocator.max_thrust)
+
+
+def rate_gain(k_param: float, k_time: float, authority) -> list:
+    """K per axis (Nm/(rad/s)): ``k_param`` when >= 0 (ARC_K, explicit), else automatic,
+    K_i = k_time * authority_i: a rate error of 1/k_time rad/s asks for the axis's whole torque
+    authority, so K_i / J_i = k_time * (authority_i / J_i) follows the vehicle's angular
+    acceleration authority, not its size (docs/adaptation.md sec. 7)."""
+    if k_param >= 0.0:
+        return [float(k_param)] * 3
+    return [k_time * a for a in authority]
+
+
 def build_rate_controller(p: dict, mrac, current, allocator):
     """(rate controller, modification, torque bound) for parameters ``p``; ``current`` is the
     controller running now (a composite law with the same ARC_KF_LAG is updated, not rebuilt)."""
