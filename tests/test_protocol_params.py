@@ -22,7 +22,7 @@ def test_table_names_fit_mavlink_and_are_unique():
 
 def test_table_holds_the_specified_parameters():
     expected = {
-        "ARC_K": ("REAL32", 1.0, 0, 100), "ARC_GAMMA": ("REAL32", 1.0, 0, 1000), "ARC_CTRL": ("INT32", 1, 0, 2),
+        "ARC_K": ("REAL32", -1.0, -1, 100), "ARC_K_TIME": ("REAL32", 0.7, 0.01, 10), "ARC_GAMMA": ("REAL32", 1.0, 0, 1000), "ARC_CTRL": ("INT32", 1, 0, 2),
         "ARC_REF_TAU": ("REAL32", 0.1, 0.005, 5), "ARC_PARAMS": ("INT32", 3, 3, 6), "ARC_MOD": ("INT32", 0, 0, 4),
         "MASS_LAMBDA": ("REAL32", 0.998, 0.9, 1), "MASS_INIT": ("REAL32", 1.0, 0.01, 100),
         "SYSID_THISMAV": ("INT32", 1, 1, 255),
@@ -76,7 +76,7 @@ def test_malformed_definitions_are_refused(kwargs):
         ("ARC_K", 2.5, ParamErrorCode.NO_ERROR),
         ("ARC_K", 100.0, ParamErrorCode.NO_ERROR),
         ("ARC_K", 100.01, ParamErrorCode.VALUE_OUT_OF_RANGE),
-        ("ARC_K", -0.01, ParamErrorCode.VALUE_OUT_OF_RANGE),
+        ("ARC_K", -1.01, ParamErrorCode.VALUE_OUT_OF_RANGE),
         ("ARC_K", math.nan, ParamErrorCode.VALUE_OUT_OF_RANGE),
         ("ARC_K", math.inf, ParamErrorCode.VALUE_OUT_OF_RANGE),
         ("ARC_K", -math.inf, ParamErrorCode.VALUE_OUT_OF_RANGE),
