@@ -39,9 +39,12 @@ def test_auto_k_gives_heavy_and_light_vehicles_a_like_bandwidth(tmp_path):
 def test_an_explicit_k_overrides_the_automatic_one(tmp_path):
     allocator, _, _ = _fleet(tmp_path, 1)[0]
     assert rate_gain(2.5, 0.7, torque_authority(allocator)) == [2.5, 2.5, 2.5]
-    auto = rate_gain(-1.0, 0.7, torque_authority(allocator))
-    assert auto == pytest.approx([0.7 * a for a in torque_authority(allocator)])
-    assert auto[2] < auto[0]   # yaw authority (reaction torque) is the smallest
+    lx, my, nz = torque_authority(allocator)
+    auto = rate_gain(-1.0, 0.7, (lx, my, nz))
+    assert auto[:2] == pytest.approx([0.7 * lx, 0.7 * my])
+    # yaw (reaction torque only, the smallest authority): between its own and roll's
+    assert nz < lx
+    assert 0.7 * nz < auto[2] < 0.7 * lx
 
 
 def test_a_weak_yaw_gain_does_not_throttle_roll_learning():

@@ -7,6 +7,8 @@ of their parameters changes; the MRAC (and its estimate) is kept across rebuilds
 
 from __future__ import annotations
 
+import math
+
 from onboard.control.composite import CompositeMRAC
 from onboard.control.modifications import make_modification
 from onboard.estimation.angular_accel import AngularAccelerationKF
@@ -26,10 +28,14 @@ def rate_gain(k_param: float, k_time: float, authority) -> list:
     """K per axis (Nm/(rad/s)): ``k_param`` when >= 0 (ARC_K, explicit), else automatic,
     K_i = k_time * authority_i: a rate error of 1/k_time rad/s asks for the axis's whole torque
     authority, so K_i / J_i = k_time * (authority_i / J_i) follows the vehicle's angular
-    acceleration authority, not its size (docs/adaptation.md sec. 7)."""
+    acceleration authority, not its size (docs/adaptation.md sec. 7).  Yaw takes the geometric
+    mean of its own authority and roll's and pitch's: reaction torque alone gives it 5-10x less
+    authority per inertia, and K_z = t_K N_max left the yaw loop too slow to track the manoeuvre
+    (hexa: K_z / J_z = 6 rad/s, the yaw estimate burst)."""
     if k_param >= 0.0:
         return [float(k_param)] * 3
-    return [k_time * a for a in authority]
+    lx, my, nz = authority
+    return [k_time * lx, k_time * my, k_time * math.sqrt(nz * 0.5 * (lx + my))]
 
 
 def build_rate_controller(p: dict, mrac, current, allocator):
