@@ -27,6 +27,13 @@ async def until(pilot, predicate, timeout=3.0):
     return predicate()
 
 
+async def to_row(app, pilot, name):
+    """Put the parameter table's cursor on ``name``'s row, as the arrow keys would."""
+    table = app.query_one("#param-table", DataTable)
+    table.move_cursor(row=table.get_row_index(name))
+    await pilot.pause(0.1)
+
+
 def sent(station, kind):
     return [m for m in station.conn.sent if m.get_type() == kind]
 
@@ -90,7 +97,7 @@ def test_a_valid_edit_is_sent_and_confirmed():
         async with app.run_test(size=(80, 24)) as pilot:
             await pilot.press("3")
             await pilot.pause(0.2)
-            await pilot.press("down")  # ARC_GAMMA, second in the table
+            await to_row(app, pilot, "ARC_GAMMA")
             await pilot.press("enter")
             await pilot.pause(0.2)
             assert isinstance(app.screen, ParamEditScreen) and app.screen.param == "ARC_GAMMA"
@@ -113,7 +120,8 @@ def test_an_invalid_edit_is_refused_in_the_ui_and_never_sent():
         async with app.run_test(size=(80, 24)) as pilot:
             await pilot.press("3")
             await pilot.pause(0.2)
-            await pilot.press("down", "enter")
+            await to_row(app, pilot, "ARC_GAMMA")
+            await pilot.press("enter")
             await pilot.pause(0.2)
             await pilot.press("minus", "1", "enter")
             await pilot.pause(0.2)
@@ -122,7 +130,8 @@ def test_an_invalid_edit_is_refused_in_the_ui_and_never_sent():
             assert "1000" in error
             assert sent(station, "PARAM_SET") == []
             await pilot.press("escape")
-            await pilot.press("down", "enter")  # ARC_CTRL: an integer with choices
+            await to_row(app, pilot, "ARC_CTRL")
+            await pilot.press("enter")  # ARC_CTRL: an integer with choices
             await pilot.pause(0.2)
             await pilot.press("ctrl+a", "backspace", "1", ".", "5", "enter")
             await pilot.pause(0.1)

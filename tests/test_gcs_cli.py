@@ -3,6 +3,7 @@
 The vehicle is a thread behind a udpout link: heartbeat and estimate telemetry at 10 Hz, and
 the real ParamServer / CommandServer (groundstation.replay.FakeVehicle) answering requests.
 """
+import re
 import json
 import socket
 import subprocess
@@ -116,15 +117,17 @@ def test_param_save_and_load(vehicle, capsys, tmp_path):
     path = tmp_path / "vehicle.parm"
     code, out, _ = gcs(vehicle, "param", "save", str(path), capsys=capsys)
     assert code == 0 and path.exists()
-    path.write_text(path.read_text().replace("ARC_K            1", "ARC_K            2.5"))
+    text = path.read_text()
+    assert re.search(r"^ARC_K +-1 ", text, re.M)  # the default, automatic
+    path.write_text(re.sub(r"^(ARC_K +)-1 ", r"\g<1>2.5 ", text, flags=re.M))
     code, out, err = gcs(vehicle, "param", "load", str(path), capsys=capsys)  # asked, no terminal: not sent
     assert code == 1 and "not confirmed" in err and "ARC_K" in out and "-> 2.5" in out
-    assert vehicle.fake.params.values["ARC_K"] == 1.0
+    assert vehicle.fake.params.values["ARC_K"] == -1.0
     code, out, _ = gcs(vehicle, "param", "load", str(path), "--yes", capsys=capsys)
     assert code == 0 and "ARC_K 2.5" in out and "1 changed" in out
     assert vehicle.fake.params.values["ARC_K"] == 2.5
     code, out, _ = gcs(vehicle, "param", "defaults", capsys=capsys)
-    assert code == 0 and vehicle.fake.params.values["ARC_K"] == 1.0
+    assert code == 0 and vehicle.fake.params.values["ARC_K"] == -1.0
 
 
 def test_commands_and_their_acks(vehicle, capsys):

@@ -140,7 +140,7 @@ def test_files_round_trip_and_load_sends_only_differences(tmp_path):
     path = tmp_path / "p.parm"
     assert loop.v.params.save(path) == len(PARAMS)
     assert load_params(path) == pytest.approx(defaults())
-    save_params(path, {"ARC_GAMMA": 7.5, "ARC_K": 1.0, "ARC_CTRL": 9})  # one change, one same, one invalid
+    save_params(path, {"ARC_GAMMA": 7.5, "ARC_K": -1.0, "ARC_CTRL": 9})  # one change, one same, one invalid
     sent, refused = loop.v.params.load(path, loop.t)
     loop.step()
     assert sent == ["ARC_GAMMA"]

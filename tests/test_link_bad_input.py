@@ -95,7 +95,7 @@ def assert_healthy(env):
     assert env["proc"].poll() is None
     assert env["vehicle"].error is None and env["vehicle"].is_alive()
     client = ParamClient(env["gcs"].mav.send, *VEHICLE)
-    assert client.get(env["gcs"], "ARC_GAMMA") == 2.0 and client.get(env["gcs"], "ARC_K") == 1.0
+    assert client.get(env["gcs"], "ARC_GAMMA") == 2.0 and client.get(env["gcs"], "ARC_K") == -1.0
     assert inertia(env["gcs"]) == pytest.approx(LEARNT["inertia"], rel=1e-6)
 
 
@@ -124,7 +124,7 @@ def test_malformed_bytes_are_ignored(onboard):
     ("ARC_GAMMA", math.inf, ParamErrorCode.VALUE_OUT_OF_RANGE),
     ("ARC_GAMMA", -math.inf, ParamErrorCode.VALUE_OUT_OF_RANGE),
     ("ARC_GAMMA", 1e6, ParamErrorCode.VALUE_OUT_OF_RANGE),
-    ("ARC_K", -1.0, ParamErrorCode.VALUE_OUT_OF_RANGE),          # a negative gain
+    ("ARC_K", -2.0, ParamErrorCode.VALUE_OUT_OF_RANGE),          # below -1 (automatic)
     ("ARC_CTRL", 1.5, ParamErrorCode.VALUE_OUT_OF_RANGE),        # not an integer
     ("ARC_CTRL", 7.0, ParamErrorCode.VALUE_OUT_OF_RANGE),        # not a choice
     ("ARC_NO_SUCH", 1.0, ParamErrorCode.DOES_NOT_EXIST),
@@ -136,7 +136,7 @@ def test_bad_param_set_is_refused_with_the_unchanged_value_and_the_reason(onboar
         client.set(gcs, name, value)
     assert refused.value.code == code
     if code != ParamErrorCode.DOES_NOT_EXIST:
-        assert client.values[name] == {"ARC_GAMMA": 2.0, "ARC_K": 1.0, "ARC_CTRL": 1}[name]  # the echo
+        assert client.values[name] == {"ARC_GAMMA": 2.0, "ARC_K": -1.0, "ARC_CTRL": 1}[name]  # the echo
     assert_healthy(onboard)
 
 

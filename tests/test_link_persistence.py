@@ -94,7 +94,7 @@ def test_another_airframes_state_is_not_applied_and_the_node_says_so(tmp_path):
 
 def test_damaged_values_in_a_state_file_are_dropped_and_reported_the_rest_applied(tmp_path):
     store = StateStore(tmp_path, AIRFRAME.name, fingerprint=airframe_fingerprint(AIRFRAME))
-    store.save({"params": {"ARC_GAMMA": 3.0, "ARC_K": -1.0, "ARC_CTRL": 1.5, "NOT_A_PARAM": 1.0},
+    store.save({"params": {"ARC_GAMMA": 3.0, "ARC_K": -2.0, "ARC_CTRL": 1.5, "NOT_A_PARAM": 1.0},
                 "inertia": [0.006, float("nan"), 0.009], "mass": -0.3, "mass_variance": 1e-6,
                 "motor_gains": [0.9, 0.9, 7.0, 0.9]})
     saved = json.loads((tmp_path / STATE_FILE).read_text())
@@ -102,7 +102,7 @@ def test_damaged_values_in_a_state_file_are_dropped_and_reported_the_rest_applie
     n = node(tmp_path)
     try:
         assert n.param_server.values["ARC_GAMMA"] == 3.0                 # the good value is applied
-        assert n.param_server.values["ARC_K"] == 1.0 and n.param_server.values["ARC_CTRL"] == 1
+        assert n.param_server.values["ARC_K"] == -1.0 and n.param_server.values["ARC_CTRL"] == 1
         assert list(n.core.mrac.estimate) == [0.0, 0.0, 0.0] and not n.core.mass_learned
         assert n.core.motor_gain.gains == [1.0] * 4
         problems = " | ".join(text for _, text in n.notices)

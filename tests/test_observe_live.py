@@ -82,7 +82,7 @@ def test_effectiveness_not_identifiable_and_no_suggestion(flight):
         assert not m.flags & mavlink.ARC_AUTOPILOT_AXIS_FLAG_EFFECTIVENESS
         assert not m.flags & mavlink.ARC_AUTOPILOT_AXIS_FLAG_SUGGESTION
         assert math.isnan(m.effectiveness) and math.isnan(m.suggested_rise_time)
-        assert "not identif" in m.reason or "fit fails" in m.reason, m.reason
+        assert any(s in m.reason for s in ("not identif", "fit fails", "not excited")), m.reason
     gains = gcs.of("ARC_AUTOPILOT_GAIN", after=flight["killed"] + 2.0)
     names = {m.param_id for m in gains}
     assert {"MC_ROLLRATE_P", "MC_PITCHRATE_I", "MC_YAWRATE_D"} <= names

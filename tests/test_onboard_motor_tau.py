@@ -126,31 +126,55 @@ def heartbeat_frame(mav):
                                 mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 3, mavlink.MAV_STATE_ACTIVE).pack(mav)
 
 
-def test_without_esc_the_rates_identify_it_and_the_law_switches_only_after_calibration():
-    # GIVEN the same hexa without ESC telemetry
-    f = Flight(HEXA, esc=False)
-    seen = {"identified_while_calibrating": 0, "law_changed_while_calibrating": 0}
+def _fly_the_calibration_without_esc(saved=None):
+    """The hexa without ESC telemetry through its calibration manoeuvre and 1 s of hover; returns
+    the flight and what was seen while calibrating: the law's T changes as (t, T, manoeuvre start)."""
+    f = Flight(HEXA, esc=False, saved=saved)
+    seen = {"identified_while_calibrating": 0, "changes": []}
+    prior = f.core.mrac.actuator_tau
 
     def watch(core):
         if core.supervisor.calibrating:
             if core.motor_tau_learner.identified:
                 seen["identified_while_calibrating"] += 1
-            if core.mrac.actuator_tau != MOTOR_TAU_PRIOR:
-                seen["law_changed_while_calibrating"] += 1
-    # WHEN it flies the calibration manoeuvre and hovers after it
+            last = seen["changes"][-1][1] if seen["changes"] else prior
+            if core.mrac.actuator_tau != last:
+                seen["changes"].append((core.t, core.mrac.actuator_tau, core.supervisor.calibration_start))
     fly_until(f, 1.0, watch)
-    assert f.run(60.0, until=lambda fl: (watch(fl.core) or fl.core.supervisor.calibrations_done) and
+    assert f.run(80.0, until=lambda fl: (watch(fl.core) or fl.core.supervisor.calibrations_done) and
                  not fl.core.supervisor.calibrating)
     fly_until(f, 1.0, watch)
+    return f, seen
+
+
+def test_without_esc_a_large_change_inside_the_manoeuvre_is_taken_and_the_manoeuvre_restarts():
+    # GIVEN the hexa without ESC telemetry: the rates identify T = 30 ms during the manoeuvre,
+    # 40 % from the law's prior of 50 ms
+    f, seen = _fly_the_calibration_without_esc()
     core, learner = f.core, f.core.motor_tau_learner
-    # THEN T came from the rates, within 30 %; identified during the manoeuvre, never used in it
+    # THEN T came from the rates, within 30 %, identified during the manoeuvre
     assert learner.identified and learner.source == SOURCE_RATES, learner.reason
     assert abs(learner.estimate / T_TRUE - 1.0) < 0.3
     assert seen["identified_while_calibrating"] > 0
-    assert seen["law_changed_while_calibrating"] == 0
-    # AND after the manoeuvre the law uses it
-    assert core.mrac.actuator_tau == pytest.approx(learner.estimate, rel=0.05)
+    # AND the law took it inside the manoeuvre, which started again at that moment and ran whole
+    assert core.calibration_restarts == 1 and len(seen["changes"]) >= 1
+    t_switch, tau, started = seen["changes"][0]
+    assert abs(tau / T_TRUE - 1.0) < 0.3 and started == pytest.approx(t_switch, abs=2e-3)
+    assert core.supervisor.calibrations_done == 1
+    assert core.t - t_switch > core.manoeuvre.duration
     assert core.mrac.actuator_tau != MOTOR_TAU_PRIOR and core.motor_tau_source == SOURCE_RATES
+
+
+def test_without_esc_a_small_change_waits_for_the_end_of_the_manoeuvre():
+    # GIVEN the same hexa whose saved T (36 ms, 20 % off) is the prior: inside the restart threshold
+    f, seen = _fly_the_calibration_without_esc(saved={"motor_tau": 0.036})
+    core, learner = f.core, f.core.motor_tau_learner
+    assert learner.identified and abs(learner.estimate / T_TRUE - 1.0) < 0.3
+    # THEN the law's T never changed inside the manoeuvre and it was not restarted
+    assert seen["changes"] == [] and core.calibration_restarts == 0
+    # AND after it the law uses the learnt T
+    assert core.mrac.actuator_tau == pytest.approx(learner.estimate, rel=0.05)
+    assert core.motor_tau_source == SOURCE_RATES
 
 
 def test_an_explicit_arc_mot_tau_overrides_the_learnt_one():

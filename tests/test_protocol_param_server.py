@@ -77,7 +77,7 @@ def test_int32_values_travel_cast_to_float_and_are_stored_as_int():
 
 @pytest.mark.parametrize(
     "name, value",
-    [("ARC_K", 150.0), ("ARC_K", -1.0), ("ARC_K", math.nan), ("ARC_K", math.inf), ("ARC_K", -math.inf),
+    [("ARC_K", 150.0), ("ARC_K", -2.0), ("ARC_K", math.nan), ("ARC_K", math.inf), ("ARC_K", -math.inf),
      ("ARC_CTRL", 1.5), ("ARC_PARAMS", 4.0), ("MASS_LAMBDA", 0.5)],
 )
 def test_refused_set_echoes_the_unchanged_value_then_param_error(name, value):
