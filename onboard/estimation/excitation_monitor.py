@@ -42,8 +42,9 @@ of each parameter while it counted as converged (what the drift monitor restores
 "Converged" means a physical estimate learnt under excitation: the rule above, and the principal
 moment is positive, within ``j_min``..``j_max`` (ARC_J_MIN..ARC_J_MAX) and no larger than the sum of
 the other two (the triangle inequality of a rigid body; checked against the axes whose estimate is
-positive, so an axis not yet learnt does not veto the others); a non-physical value restarts its
-stretch.  While ``suspended`` (adaptation frozen by the drift monitor) nothing converges: a frozen
+at least ``j_min``, so an axis not yet learnt does not veto the others).  A non-physical value is
+not converged but does not restart its stretch: a moment learnt under excitation converges once
+the others are learnt, without being excited again.  While ``suspended`` (adaptation frozen by the drift monitor) nothing converges: a frozen
 estimate stays in its band without having learnt anything.
 
 Which signals: the law uses the reference model's rate and acceleration in place of w_des and
@@ -154,14 +155,14 @@ class ExcitationMonitor:
 
     def physical(self, estimate) -> list[bool]:
         """Per principal moment: positive, within j_min..j_max, at most the sum of the other two
-        positive ones (see the module docstring)."""
+        where they are at least j_min (see the module docstring)."""
         j = estimate
         out = []
         for c in range(3):
             v = j[c]
             ok = v > 0.0 and self.j_min <= v <= self.j_max
             a, b = j[(c + 1) % 3], j[(c + 2) % 3]
-            if ok and a > 0.0 and b > 0.0 and v > a + b:
+            if ok and a >= self.j_min and b >= self.j_min and v > a + b:
                 ok = False
             out.append(ok)
         return out
@@ -290,7 +291,7 @@ class ExcitationMonitor:
             if suspended:
                 converged[c] = False
                 continue
-            if abs(v - a) > band * scale or v != v or not (phys[c] if c < 3 else all_phys):
+            if abs(v - a) > band * scale or v != v:
                 anchor[c] = v
                 self._stretch_start[c] = now
                 t_exc[c] = now if excited[c] else None
@@ -299,7 +300,10 @@ class ExcitationMonitor:
             te = t_exc[c]
             if te is None and excited[c]:
                 t_exc[c] = te = now
-            conv = te is not None and now - te >= hold
+            # A moment that is not physical yet (typically Jxx before Jyy and Jzz are learnt: the
+            # triangle inequality fails) is not converged, but its stretch goes on: once the others
+            # are learnt it counts as converged without being excited again.
+            conv = te is not None and now - te >= hold and (phys[c] if c < 3 else all_phys)
             converged[c] = conv
             if conv:
                 self.ever_converged[c] = True
