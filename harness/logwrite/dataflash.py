@@ -14,7 +14,7 @@ Messages, in ArduPilot's names and units:
   RATE  RDes/R/ROut, PDes/P/POut, YDes/Y/YOut: rates in deg/s as ArduPilot logs them, the outputs
         the normalised torque commands (identify.authority), AOut the collective throttle
   RCOU  C1..C8 PWM us = 1000 + 1000 n_cmd / n_max
-  ESC   RPM per Instance
+  ESC   RPM per Instance, at the ESC telemetry's rate (none without it)
   CTUN  ThO throttle output (sqrt of the normalised thrust: MOT_THST_EXPO = 1), ThH hover throttle,
         Alt m, CRt climb rate m/s
   ATT   Roll, Pitch, Yaw deg
@@ -104,6 +104,7 @@ def write_dataflash(flight: FlightLog, path) -> int:
     gyro_deg = np.degrees(d["gyro"])
     sp_deg = np.degrees(d["rate_sp"])
     n = flight.n_rotors
+    esc_rows = flight.esc_rows()
     for k in range(len(t)):
         ts = int(t[k])
         g, a = d["gyro"][k], d["accel"][k]
@@ -112,12 +113,14 @@ def write_dataflash(flight: FlightLog, path) -> int:
                             torque[k, 1], sp_deg[k, 2], gyro_deg[k, 2], torque[k, 2], 0.0, 0.0, throttle[k]))
         channels = [int(pwm[k, i]) if i < n else 0 for i in range(8)]
         out.append(_message("RCOU", ts, *channels))
-        for i in range(n):
-            out.append(_message("ESC", ts, i, float(speeds[k, i]), float(d["battery_v"][k])))
+        if esc_rows[k]:
+            for i in range(n):
+                out.append(_message("ESC", ts, i, float(speeds[k, i]), float(d["battery_v"][k])))
+            count += n
         out.append(_message("CTUN", ts, throttle[k], throttle[k], hover_throttle, -float(d["position"][k, 2]),
                             -float(d["velocity"][k, 2])))
         out.append(_message("ATT", ts, 0.0, *_interleave(_euler_deg(d["q"][k]))))
-        count += 4 + n
+        count += 4
     with open(path, "wb") as f:
         f.write(b"".join(out))
     return count

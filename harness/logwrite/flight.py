@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -38,6 +38,27 @@ class FlightLog:
     log_rate_hz: float
     data: dict                    # name -> np.ndarray, one row per logged sample (see record_flight)
     truth: dict = field(default_factory=dict)
+    esc_rate_hz: float = 250.0    # the vehicle's ESC telemetry rate (0: none, the log has no rotor speeds)
+
+    def esc_rows(self) -> np.ndarray:
+        """(N,) True where the log has an ESC report: none without ESC telemetry, else at most one per
+        ESC period (the logger writes what the ESCs sent, at their rate)."""
+        t = self.data["t_us"]
+        out = np.zeros(len(t), dtype=bool)
+        if self.esc_rate_hz <= 0.0 or not len(t):
+            return out
+        period_us = 1e6 / self.esc_rate_hz
+        last = None
+        for k, ts in enumerate(t):
+            if last is None or ts - last >= period_us - 1.0:
+                out[k] = True
+                last = ts
+        return out
+
+    def every(self, n: int) -> "FlightLog":
+        """The same flight logged at 1/n of the rate: every n-th row (what record_flight writes at
+        that rate, the rows being the sensor samples at multiples of the logging period)."""
+        return replace(self, log_rate_hz=self.log_rate_hz / n, data={k: v[::n] for k, v in self.data.items()})
 
     @property
     def n_rotors(self) -> int:
@@ -161,7 +182,7 @@ def record_flight(scenario_name: str, *, vehicle: str | None = None, params: dic
     truth = {"mass": config.mass, "inertia": tuple(config.inertia), "motor_time_constant": config.motors.time_constant,
              "motor_gain": config.motors.gain, "scenario": scenario_name, "seed": seed}
     return FlightLog(config.name, tuple(airframe.rotors), airframe.kn, airframe.km, airframe.max_speed,
-                     scenario.rate_hz, log_rate_hz, data, truth)
+                     scenario.rate_hz, log_rate_hz, data, truth, esc_rate_hz=config.sensors.esc_rate_hz)
 
 
 def rpm(rad_s):

@@ -10,7 +10,8 @@ Each record is the 8-byte big-endian time in us since the epoch and one MAVLink 
   ACTUATOR_CONTROL_TARGET group 0: controls[0..2] the normalised torque commands
                          (identify.authority), controls[3] the normalised thrust
   SERVO_OUTPUT_RAW       servo1..8 PWM us = 1000 + 1000 n_cmd / n_max
-  ESC_STATUS             rpm per rotor, four per message (index 0, 4)
+  ESC_STATUS             rpm per rotor, four per message (index 0, 4), at the ESC telemetry's rate
+                         (none without it)
   LOCAL_POSITION_NED     at most 50 Hz
   EXTENDED_SYS_STATE     5 Hz: landed_state ON_GROUND (1) or IN_AIR (2)
 The fast messages go at the log rate.  The clock is the simulation's, from 2026-01-01 00:00 UTC.
@@ -41,6 +42,7 @@ def write_tlog(flight: FlightLog, path) -> int:
     n = flight.n_rotors
     vehicle_type = MAV_TYPE.get(n, mavlink.MAV_TYPE_QUADROTOR)
     params = px4_parameters(flight)
+    esc_rows = flight.esc_rows()
     count = 0
     last_hb = last_pos = last_ext = None
     with TlogWriter(path) as log:
@@ -76,7 +78,7 @@ def write_tlog(flight: FlightLog, path) -> int:
             send(mavlink.MAVLink_actuator_control_target_message(ts, 0, controls), ts)
             servos = [int(pwm[k, i]) if i < n else 0 for i in range(16)]
             send(mavlink.MAVLink_servo_output_raw_message(ts & 0xFFFFFFFF, 0, *servos), ts)
-            for first in range(0, n, 4):
+            for first in (range(0, n, 4) if esc_rows[k] else ()):
                 rpms = [int(speeds[k, i]) if i < n else 0 for i in range(first, first + 4)]
                 send(mavlink.MAVLink_esc_status_message(first, ts, rpms, [float(d["battery_v"][k])] * 4,
                                                         [0.0] * 4), ts)

@@ -14,7 +14,8 @@ Topics (PX4 names and units):
   vehicle_thrust_setpoint    xyz [3]: (0, 0, -thrust / (n T_max)), body z up is negative
   vehicle_rates_setpoint     roll, pitch, yaw rad/s
   actuator_motors            control [12]: rotor commands n_cmd / n_max, 0..1 (NaN for unused)
-  esc_status                 esc_count, esc[8].esc_rpm (rotor speeds, RPM)
+  esc_status                 esc_count, esc[8].esc_rpm (rotor speeds, RPM), at the ESC telemetry's rate
+                             (none without it)
   vehicle_attitude           q [4] (w, x, y, z)
   vehicle_local_position     x, y, z, vx, vy, vz (NED, m, m/s)
   vehicle_land_detected      landed (on a change and once a second)
@@ -123,6 +124,7 @@ def _rows(flight: FlightLog):
     motors[:, :flight.n_rotors] = d["motors"]
     speeds = np.rint(rpm(d["rotor_speed"])).astype(np.int64)
     structs = [topic.struct for topic in TOPICS]
+    esc_rows = flight.esc_rows()
     out = []
     for k in range(len(t)):
         ts = int(t[k])
@@ -134,11 +136,12 @@ def _rows(flight: FlightLog):
         sp = d["rate_sp"][k]
         out.append((ts, 4, structs[4].pack(ts, *sp, 0.0, 0.0, -thrust[k])))
         out.append((ts, 5, structs[5].pack(ts, ts, *motors[k], 0)))
-        esc = struct.pack("<QB", ts, flight.n_rotors)
-        for i in range(8):
-            r = int(speeds[k, i]) if i < flight.n_rotors else 0
-            esc += struct.pack("<Qiff", ts, r, float(d["battery_v"][k]), 0.0)
-        out.append((ts, 6, esc))
+        if esc_rows[k]:
+            esc = struct.pack("<QB", ts, flight.n_rotors)
+            for i in range(8):
+                r = int(speeds[k, i]) if i < flight.n_rotors else 0
+                esc += struct.pack("<Qiff", ts, r, float(d["battery_v"][k]), 0.0)
+            out.append((ts, 6, esc))
         out.append((ts, 7, structs[7].pack(ts, ts, *d["q"][k])))
         p, v = d["position"][k], d["velocity"][k]
         out.append((ts, 8, structs[8].pack(ts, ts, *p, *v)))

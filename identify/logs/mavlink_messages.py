@@ -225,7 +225,18 @@ def samples_from_messages(stream: Stream, heartbeats: np.ndarray, pairs: np.ndar
     esc = None
     te, es = series("ESC_STATUS")
     if te is not None:
-        esc = place_sparse(te, np.abs(es[:, :4]) * _RPM_TO_RAD_S, t)
+        # four rotors per message, its index the first one's (0, 4, ...): each block placed on its own
+        first = es[:, 4].astype(int)
+        blocks = sorted(set(first.tolist()))
+        width = max(blocks) + 4
+        if motors_v is not None:
+            width = min(width, max(motors_v.shape[1], 4))
+        esc = np.full((len(t), width), np.nan)
+        for b in blocks:
+            sel = first == b
+            cols = min(4, width - b)
+            if cols > 0:
+                esc[:, b:b + cols] = place_sparse(te[sel], np.abs(es[sel, :cols]) * _RPM_TO_RAD_S, t)
 
     # airborne: EXTENDED_SYS_STATE's land state, else the heartbeat's ACTIVE state
     tx, ext = series("EXTENDED_SYS_STATE")

@@ -1,0 +1,217 @@
+"""arc-identify on drawn fleet vehicles: fly, record in every format, identify, compare with the truth.
+
+    python -m tools.identify_fleet --seed 1 --count 10 [--first 0] [--duration S] [--keep DIR] [--json FILE]
+
+Each vehicle ``index`` of the fleet of ``seed`` (harness/fleet/draw.py) is written as a vehicle file,
+flown once in process (``hover``, noise seed 1000 seed + index, as ``arc-scenario fleet`` flies it),
+and that one flight written as a PX4 ULog, an ArduPilot DataFlash log and a tlog at 250 Hz and, every
+fifth row of it, at 50 Hz. Each of the six logs is identified as ``arc-identify LOG --airframe
+VEHICLE --mass M`` does (identify.pipeline.identify_samples) and compared with what was drawn:
+
+  250 Hz: inertia within 5 % per axis, the motor time constant within 30 %, the hover thrust within
+          1 %, the mass (from the airframe's kn) within 2 %, the held-out R^2 >= 0.9 on every axis;
+   50 Hz: the effectiveness within 10 % per axis, the lag reported not identifiable on every axis.
+
+The truths: inertia the parts' (diagonal about the CoM); motor T the drawn mean time constant; the
+hover thrust the normalised command that holds the true weight, m g / (kn n_max^2 sum K_i^2) with
+the motors' gains K_i; the effectiveness the torque per unit normalised command over J,
+authority mean(K_i^2) / J (identify.authority). Prints a table, and the JSON with ``--json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+G = 9.80665
+FORMATS = (".ulg", ".bin", ".tlog")
+TARGETS_250 = {"inertia_pct": 5.0, "motor_tau_pct": 30.0, "hover_pct": 1.0, "mass_pct": 2.0, "r2_min": 0.9}
+TARGETS_50 = {"effectiveness_pct": 10.0}
+
+
+# ---------------------------------------------------------------- functional core
+
+def truth_of(drawn) -> dict:
+    """What a drawn vehicle (harness.fleet.draw.DrawnVehicle) truly is, in the units identify reports."""
+    from harness.fleet.draw import motor_gains
+    from identify.authority import torque_authority
+
+    d = drawn.draw
+    gains = np.array(motor_gains(d["motor_gain"], d["motor_gain_spread"], d["spread_seed"], d["rotors"]))
+    t_max = d["kn"] * d["max_speed"] ** 2
+    rotors = _airframe_rotors(drawn)
+    authority = np.array(torque_authority([r[:2] for r in rotors], t_max, [d["km"]] * len(rotors)))
+    inertia = np.array(drawn.inertia)
+    k2 = float(np.mean(gains ** 2))
+    return {"mass": d["mass"], "inertia": inertia.tolist(), "motor_tau": d["motor_tau"],
+            "hover_thrust": d["mass"] * G / (t_max * float(np.sum(gains ** 2))),
+            "effectiveness": (authority * k2 / inertia).tolist(), "esc": bool(d["esc"])}
+
+
+def _airframe_rotors(drawn):
+    from onboard.airframe import load_airframe
+    with tempfile.NamedTemporaryFile("w", suffix=".toml", delete=False) as f:
+        f.write(drawn.text)
+    try:
+        return load_airframe(f.name).rotors
+    finally:
+        Path(f.name).unlink()
+
+
+def _pct(got, want):
+    if got is None or want is None or not want:
+        return None
+    return 100.0 * (got - want) / want
+
+
+def compare(result: dict, truth: dict, rate_hz: float) -> dict:
+    """One log's identification against the truth: errors (%) and each target's pass/fail."""
+    axes = [result["axes"][a] for a in ("roll", "pitch", "yaw")]
+    out = {"rate_hz": rate_hz, "r2": [a["r2_holdout"] for a in axes]}
+    checks = {}
+    if rate_hz >= 200.0:
+        inertia = result["inertia"]["value"] if result.get("inertia") else None
+        out["inertia_error_pct"] = ([_pct(g, w) for g, w in zip(inertia, truth["inertia"])] if inertia else None)
+        checks["inertia"] = bool(inertia) and all(abs(e) <= TARGETS_250["inertia_pct"] for e in out["inertia_error_pct"])
+        mt = result.get("motor_time_constant") or {}
+        out["motor_tau"] = mt.get("value")
+        out["motor_tau_source"] = mt.get("source")
+        out["motor_tau_error_pct"] = _pct(mt.get("value"), truth["motor_tau"])
+        checks["motor_tau"] = out["motor_tau_error_pct"] is not None and \
+            abs(out["motor_tau_error_pct"]) <= TARGETS_250["motor_tau_pct"]
+        h = result["hover_thrust"]
+        hover = h["value"] if h["identified"] else None
+        if hover is not None and result["log"]["format"] == "dataflash":
+            hover = hover ** 2     # ArduPilot's hover throttle; thrust = throttle^2 (MOT_THST_EXPO = 1)
+        out["hover_error_pct"] = _pct(hover, truth["hover_thrust"])
+        checks["hover"] = out["hover_error_pct"] is not None and abs(out["hover_error_pct"]) <= TARGETS_250["hover_pct"]
+        m = result.get("mass") or {}
+        out["mass_source"] = m.get("source")
+        out["mass_error_pct"] = _pct(m.get("value"), truth["mass"])
+        checks["mass"] = out["mass_error_pct"] is not None and abs(out["mass_error_pct"]) <= TARGETS_250["mass_pct"]
+        checks["r2"] = all(r is not None and r >= TARGETS_250["r2_min"] for r in out["r2"])
+    else:
+        eff = [a["effectiveness"] if a["identified"] else None for a in axes]
+        out["effectiveness_error_pct"] = [_pct(g, w) for g, w in zip(eff, truth["effectiveness"])]
+        checks["effectiveness"] = all(e is not None and abs(e) <= TARGETS_50["effectiveness_pct"]
+                                      for e in out["effectiveness_error_pct"])
+        checks["lag_not_identifiable"] = all(not a["lag_identified"] and a["lag_s"] is None for a in axes)
+    out["checks"] = checks
+    out["passed"] = all(checks.values())
+    return out
+
+
+def _f(x, spec="+.1f"):
+    return "-" if x is None else format(x, spec)
+
+
+def table(rows: list[dict]) -> str:
+    """The vehicles x logs table: errors in % (inertia the worst axis), R^2 the smallest."""
+    head = (f"{'vehicle':28s} {'esc':3s} {'log':9s} {'J worst':>8s} {'T':>7s} {'hover':>6s} {'mass':>6s} "
+            f"{'R2 min':>6s} {'eff worst':>9s} {'lag':>5s}  pass")
+    lines = [head]
+    for r in rows:
+        for log in r["logs"]:
+            c = log["checks"]
+            worst = lambda v: None if not v or any(e is None for e in v) else max(v, key=abs)  # noqa: E731
+            r2 = [x for x in log["r2"] if x is not None]
+            lines.append(
+                f"{r['name'][:28]:28s} {'yes' if r['truth']['esc'] else 'no':3s} "
+                f"{log['format'] + '@' + format(log['rate_hz'], 'g'):9s} "
+                f"{_f(worst(log.get('inertia_error_pct'))):>8s} {_f(log.get('motor_tau_error_pct'), '+.0f'):>7s} "
+                f"{_f(log.get('hover_error_pct'), '+.2f'):>6s} {_f(log.get('mass_error_pct'), '+.2f'):>6s} "
+                f"{_f(min(r2) if r2 else None, '.3f'):>6s} {_f(worst(log.get('effectiveness_error_pct'))):>9s} "
+                f"{('-' if 'lag_not_identifiable' not in c else ('n/a' if c['lag_not_identifiable'] else 'SEEN')):>5s}"
+                f"  {'ok' if log['passed'] else 'FAIL ' + ','.join(k for k, v in c.items() if not v)}")
+    return "\n".join(lines)
+
+
+def summary(rows: list[dict]) -> dict:
+    """Per target and log kind: how many of the logs pass."""
+    out = {}
+    for r in rows:
+        for log in r["logs"]:
+            key = f"{log['format']}@{log['rate_hz']:g}"
+            for name, ok in log["checks"].items():
+                p, n = out.setdefault(key, {}).get(name, (0, 0))
+                out[key][name] = (p + int(ok), n + 1)
+    return {k: {name: f"{p}/{n}" for name, (p, n) in v.items()} for k, v in out.items()}
+
+
+# ---------------------------------------------------------------- imperative shell
+
+def identify_file(path: Path, vehicle_path: Path, mass: float) -> dict:
+    """``arc-identify path --airframe vehicle_path --mass mass --json``'s result, in process."""
+    from identify.cli import _load_airframe
+    from identify.logs import read_log
+    from identify.pipeline import identify_samples
+
+    airframe, gain = _load_airframe(str(vehicle_path))
+    return identify_samples(read_log(str(path)), airframe=airframe, mass=mass,
+                            motor_gain=gain if gain is not None else 1.0).result
+
+
+def run_vehicle(seed: int, index: int, workdir: Path, duration: float | None = None,
+                rates=(250.0, 50.0), formats=FORMATS) -> dict:
+    from harness.fleet.draw import draw_vehicle
+    from harness.logwrite import write_log
+    from harness.logwrite.flight import record_flight
+
+    drawn = draw_vehicle(seed, index)
+    vehicle_path = workdir / f"{drawn.draw['name']}.toml"
+    vehicle_path.write_text(drawn.text)
+    truth = truth_of(drawn)
+    t0 = time.perf_counter()
+    top = max(rates)
+    flight = record_flight("hover", vehicle=str(vehicle_path), seed=1000 * seed + index, duration=duration,
+                           log_rate_hz=top)
+    fly_s = time.perf_counter() - t0
+    logs = []
+    for rate in rates:
+        sub = flight if rate == top else flight.every(int(round(top / rate)))
+        for suffix in formats:
+            path = workdir / f"{drawn.draw['name']}-{rate:g}hz{suffix}"
+            write_log(sub, path)
+            try:
+                result = identify_file(path, vehicle_path, truth["mass"])
+                entry = compare(result, truth, rate)
+            except Exception as exc:   # a log that cannot be identified is a failed row, said
+                entry = {"rate_hz": rate, "r2": [], "checks": {"identified": False}, "passed": False,
+                         "error": f"{type(exc).__name__}: {exc}"}
+            entry["format"] = suffix[1:]
+            logs.append(entry)
+    return {"index": index, "name": drawn.draw["name"], "truth": truth, "fly_s": round(fly_s, 1),
+            "wall_s": round(time.perf_counter() - t0, 1), "logs": logs}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="identify_fleet", description=__doc__.splitlines()[0])
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--count", type=int, default=10)
+    ap.add_argument("--first", type=int, default=0, help="the first index (default 0)")
+    ap.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the hover's 40)")
+    ap.add_argument("--keep", default=None, metavar="DIR", help="keep the vehicle files and logs in DIR")
+    ap.add_argument("--json", default=None, metavar="FILE", help="write the JSON (rows and summary) to FILE")
+    args = ap.parse_args(argv)
+    workdir = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="arc-idfleet-"))
+    workdir.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for index in range(args.first, args.first + args.count):
+        row = run_vehicle(args.seed, index, workdir, args.duration)
+        rows.append(row)
+        print("\n".join(table([row]).splitlines()[(1 if len(rows) > 1 else 0):]), flush=True)
+        if args.json:
+            Path(args.json).write_text(json.dumps({"rows": rows, "summary": summary(rows)}, indent=1))
+    print(json.dumps(summary(rows), indent=1))
+    return 0 if all(log["passed"] for r in rows for log in r["logs"]) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
