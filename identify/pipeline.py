@@ -135,6 +135,12 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
             mot = np.nan_to_num(s.motors)
             if airframe is not None:
                 speeds2 = (mot * airframe.max_speed) ** 2
+                gains = _esc_gains(s, airframe, airborne)
+                if gains is not None:
+                    # a motor reaches K_i of its command (or the autopilot divides K_i out of its
+                    # outputs): each motor's thrust is kn (K_i u_i n_max)^2, K_i from its ESC speeds
+                    speeds2 = speeds2 * gains ** 2
+                    notes.append("motor gains from the ESC speeds: " + ", ".join(f"{k:.3f}" for k in gains))
             else:
                 f = s.parameters.get("THR_MDL_FAC", 0.0)
                 speeds2 = (1.0 - f) * mot + f * mot * mot
@@ -215,6 +221,20 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
         "next_time": suggestions(s.autopilot, models, hv, s.rate_hz),
     }
     return Identification(result, models, rates, hover, inertia_fit)
+
+
+def _esc_gains(s: LogSamples, airframe, airborne) -> np.ndarray | None:
+    """Per motor, its mean ESC speed over its mean commanded speed (u max_speed) while airborne:
+    the steady-state gain K_i (the lag does not change the means of a hover); None without ESC."""
+    if s.esc_rad_s is None or s.motors is None or s.esc_rad_s.shape != s.motors.shape:
+        return None
+    have = np.isfinite(s.esc_rad_s).all(axis=1) & airborne & np.isfinite(s.motors).all(axis=1)
+    if have.sum() < 10:
+        return None
+    cmd = s.motors[have].mean(axis=0) * airframe.max_speed
+    if not np.all(cmd > 0.0):
+        return None
+    return s.esc_rad_s[have].mean(axis=0) / cmd
 
 
 def _command_from_motors(s: LogSamples, airframe, rotors, km) -> LogSamples:

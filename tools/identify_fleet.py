@@ -49,10 +49,12 @@ def truth_of(drawn) -> dict:
     rotors = _airframe_rotors(drawn)
     authority = np.array(torque_authority([r[:2] for r in rotors], t_max, [d["km"]] * len(rotors)))
     inertia = np.array(drawn.inertia)
-    k2 = float(np.mean(gains ** 2))
+    # with ESC telemetry the onboard divides each motor's gain out of its command: its thrust and
+    # torque commands are then what the rotors produce; without it a motor gives K_i^2 of them
+    k2 = np.ones(len(gains)) if d["esc"] else gains ** 2
     return {"mass": d["mass"], "inertia": inertia.tolist(), "motor_tau": d["motor_tau"],
-            "hover_thrust": d["mass"] * G / (t_max * float(np.sum(gains ** 2))),
-            "effectiveness": (authority * k2 / inertia).tolist(), "esc": bool(d["esc"])}
+            "hover_thrust": d["mass"] * G / (t_max * float(np.sum(k2))),
+            "effectiveness": (authority * float(np.mean(k2)) / inertia).tolist(), "esc": bool(d["esc"])}
 
 
 def _airframe_rotors(drawn):
