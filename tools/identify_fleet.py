@@ -160,8 +160,11 @@ def identify_file(path: Path, vehicle_path: Path, mass: float) -> dict:
                             motor_gain=gain if gain is not None else 1.0).result
 
 
-def run_vehicle(seed: int, index: int, workdir: Path, duration: float | None = None,
-                rates=(250.0, 50.0), formats=FORMATS) -> dict:
+LOGS = tuple((rate, suffix) for rate in (250.0, 50.0) for suffix in FORMATS)
+
+
+def run_vehicle(seed: int, index: int, workdir: Path, duration: float | None = None, logs=LOGS) -> dict:
+    """Fly vehicle ``index`` once, write it as each (rate Hz, suffix) of ``logs``, identify, compare."""
     from harness.fleet.draw import draw_vehicle
     from harness.logwrite import write_log
     from harness.logwrite.flight import record_flight
@@ -171,26 +174,25 @@ def run_vehicle(seed: int, index: int, workdir: Path, duration: float | None = N
     vehicle_path.write_text(drawn.text)
     truth = truth_of(drawn)
     t0 = time.perf_counter()
-    top = max(rates)
+    top = max(rate for rate, _suffix in logs)
     flight = record_flight("hover", vehicle=str(vehicle_path), seed=1000 * seed + index, duration=duration,
                            log_rate_hz=top)
     fly_s = time.perf_counter() - t0
-    logs = []
-    for rate in rates:
+    entries = []
+    for rate, suffix in logs:
         sub = flight if rate == top else flight.every(int(round(top / rate)))
-        for suffix in formats:
-            path = workdir / f"{drawn.draw['name']}-{rate:g}hz{suffix}"
-            write_log(sub, path)
-            try:
-                result = identify_file(path, vehicle_path, truth["mass"])
-                entry = compare(result, truth, rate)
-            except Exception as exc:   # a log that cannot be identified is a failed row, said
-                entry = {"rate_hz": rate, "r2": [], "checks": {"identified": False}, "passed": False,
-                         "error": f"{type(exc).__name__}: {exc}"}
-            entry["format"] = suffix[1:]
-            logs.append(entry)
+        path = workdir / f"{drawn.draw['name']}-{rate:g}hz{suffix}"
+        write_log(sub, path)
+        try:
+            result = identify_file(path, vehicle_path, truth["mass"])
+            entry = compare(result, truth, rate)
+        except Exception as exc:   # a log that cannot be identified is a failed row, said
+            entry = {"rate_hz": rate, "r2": [], "checks": {"identified": False}, "passed": False,
+                     "error": f"{type(exc).__name__}: {exc}"}
+        entry["format"] = suffix[1:]
+        entries.append(entry)
     return {"index": index, "name": drawn.draw["name"], "truth": truth, "fly_s": round(fly_s, 1),
-            "wall_s": round(time.perf_counter() - t0, 1), "logs": logs}
+            "wall_s": round(time.perf_counter() - t0, 1), "logs": entries}
 
 
 def main(argv=None) -> int:

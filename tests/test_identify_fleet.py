@@ -1,0 +1,60 @@
+"""arc-identify on drawn fleet vehicles (tools/identify_fleet.py): one flight each, a 250 Hz ULog and
+a 50 Hz DataFlash log, identified with the vehicle file as --airframe and the true --mass, against
+the draw's truth (inertia from the parts, the drawn motor T, the hover thrust that holds m g)."""
+
+from __future__ import annotations
+
+import pytest
+
+from harness.fleet.draw import draw_vehicle
+from tools.identify_fleet import compare, run_vehicle, truth_of
+
+SEED = 1
+ESC_INDEX, NO_ESC_INDEX = 0, 3      # vehicle 0 has ESC telemetry, the odd ones have none
+
+
+def test_the_truths_follow_the_draw():
+    with_esc, without = draw_vehicle(SEED, ESC_INDEX), draw_vehicle(SEED, NO_ESC_INDEX)
+    assert with_esc.draw["esc"] and not without.draw["esc"]
+    t = truth_of(without)
+    d = without.draw
+    # no ESC: the motors' gains are not divided out, the hover command carries 1 / sum K_i^2
+    n = d["rotors"]
+    plain = d["mass"] * 9.80665 / (n * d["kn"] * d["max_speed"] ** 2)
+    assert t["hover_thrust"] != pytest.approx(plain, rel=1e-4)
+    assert t["hover_thrust"] == pytest.approx(plain, rel=0.25)
+    te = truth_of(with_esc)
+    de = with_esc.draw
+    assert te["hover_thrust"] == pytest.approx(de["mass"] * 9.80665 / (de["rotors"] * de["kn"] * de["max_speed"] ** 2))
+
+
+def test_compare_fails_what_is_off_target():
+    truth = {"mass": 1.0, "inertia": [0.01, 0.01, 0.02], "motor_tau": 0.05, "hover_thrust": 0.4,
+             "effectiveness": [100.0, 100.0, 10.0], "esc": True}
+    axis = {"r2_holdout": 0.95, "identified": True, "effectiveness": 100.0, "lag_identified": False, "lag_s": None}
+    good = {"log": {"format": "ulog"}, "axes": {"roll": axis, "pitch": axis, "yaw": {**axis, "effectiveness": 10.4}},
+            "inertia": {"value": [0.0101, 0.0099, 0.0203]}, "motor_time_constant": {"value": 0.06},
+            "hover_thrust": {"value": 0.402, "identified": True}, "mass": {"value": 1.01}}
+    assert compare(good, truth, 250.0)["passed"]
+    for key, bad in (("inertia", {"value": [0.0106, 0.01, 0.02]}), ("motor_time_constant", {"value": 0.07}),
+                     ("hover_thrust", {"value": 0.405, "identified": True}), ("mass", {"value": 1.03})):
+        assert not compare({**good, key: bad}, truth, 250.0)["passed"], key
+    # DataFlash reports ArduPilot's hover throttle: thrust = throttle^2
+    assert compare({**good, "log": {"format": "dataflash"},
+                    "hover_thrust": {"value": 0.402 ** 0.5, "identified": True}}, truth, 250.0)["checks"]["hover"]
+    assert compare(good, truth, 50.0)["passed"]
+    seen = {**good, "axes": {**good["axes"], "roll": {**axis, "lag_identified": True, "lag_s": 0.05}}}
+    assert not compare(seen, truth, 50.0)["checks"]["lag_not_identifiable"]
+    assert not compare(good, {**truth, "effectiveness": [100.0, 100.0, 11.7]}, 50.0)["passed"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("index", [ESC_INDEX, pytest.param(NO_ESC_INDEX, marks=pytest.mark.xfail(
+    strict=True, reason="roll/pitch held-out R2 < 0.9 on most drawn vehicles (docs/identify.md, Fleet vehicles)"))])
+def test_a_drawn_vehicle_is_identified_from_a_250_hz_ulog_and_a_50_hz_dataflash_log(tmp_path, index):
+    row = run_vehicle(SEED, index, tmp_path, logs=((250.0, ".ulg"), (50.0, ".bin")))
+    ulg, bin50 = row["logs"]
+    assert ulg["checks"] == {"inertia": True, "motor_tau": True, "hover": True, "mass": True, "r2": True}, ulg
+    assert bin50["checks"] == {"effectiveness": True, "lag_not_identifiable": True}, bin50
+    # ESC telemetry gives the motor T from the rotor speeds; without it only the rates tell it
+    assert ulg["motor_tau_source"] == ("ESC speeds" if row["truth"]["esc"] else "rates (motor lag plus loop delays)")
