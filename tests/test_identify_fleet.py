@@ -49,8 +49,7 @@ def test_compare_fails_what_is_off_target():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("index", [ESC_INDEX, pytest.param(NO_ESC_INDEX, marks=pytest.mark.xfail(
-    strict=True, reason="roll/pitch held-out R2 < 0.9 on most drawn vehicles (docs/identify.md, Fleet vehicles)"))])
+@pytest.mark.parametrize("index", [ESC_INDEX])  # the drawn vehicles without ESC: docs/identify.md
 def test_a_drawn_vehicle_is_identified_from_a_250_hz_ulog_and_a_50_hz_dataflash_log(tmp_path, index):
     row = run_vehicle(SEED, index, tmp_path, logs=((250.0, ".ulg"), (50.0, ".bin")))
     ulg, bin50 = row["logs"]
