@@ -18,9 +18,7 @@ from identify.segments import refine_airborne
 from protocol.dialect import mavlink
 from protocol.tlog import TlogWriter
 
-LOGS = Path(__file__).resolve().parents[2] / "shared" / "logs"
-if not LOGS.exists():
-    LOGS = Path("/work/shared/logs")
+LOGS = Path(__file__).resolve().parent / "data" / "px4_logs"  # the two real PX4 logs, shipped with the tests
 EVENTS = LOGS / "sample_px4_events.ulg"
 CARRIED = LOGS / "sample.ulg"
 ROOT = Path(__file__).resolve().parents[1]

@@ -14,7 +14,7 @@ from protocol.dialect import mavlink
 
 pytestmark = pytest.mark.slow
 
-LOG = Path(__file__).resolve().parents[2] / "shared" / "logs" / "sample_px4_events.ulg"
+LOG = Path(__file__).resolve().parent / "data" / "px4_logs" / "sample_px4_events.ulg"
 SPEED = 4.0
 NEW_ROLL_P = 0.123
 # what an observer must never send an autopilot (it has no business flying it)
