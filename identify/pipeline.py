@@ -22,7 +22,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from identify.logs.common import MissingData
+from identify.logs.common import MissingData, px4_geometry
 from identify.fit import G_DEFAULT, HoverFit, RatesFit, fit_hover_thrust, fit_hover_form, fit_mass, \
     fit_motor_lag, fit_rates, kn_from_hover, resample
 from identify.model import AxisModel, LogSamples
@@ -39,22 +39,6 @@ class Identification:
     rates: RatesFit | None
     hover: HoverFit | None
     inertia_fit: RatesFit | None
-
-
-def px4_geometry(params: dict) -> list[tuple[float, float, float, float]] | None:
-    """(x, y, z, spin sign) per rotor from CA_ROTOR*_PX/PY/PZ/KM, in actuator order (FRD)."""
-    n = int(params.get("CA_ROTOR_COUNT", 0))
-    if n <= 0:
-        return None
-    out = []
-    for i in range(n):
-        try:
-            km = params[f"CA_ROTOR{i}_KM"]
-            out.append((params[f"CA_ROTOR{i}_PX"], params[f"CA_ROTOR{i}_PY"], params.get(f"CA_ROTOR{i}_PZ", 0.0),
-                        1.0 if km > 0 else -1.0))
-        except KeyError:
-            return None
-    return out
 
 
 def _torque_matrix(rotors, km: float) -> np.ndarray:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["LogError", "MissingData", "NotMultirotor", "UnreadableLog", "hold", "interp_columns",
-           "median_rate", "place_sparse"]
+           "median_rate", "place_sparse", "px4_geometry"]
 
 
 class LogError(Exception):
@@ -69,4 +69,20 @@ def place_sparse(t_src: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.nda
     idx = np.searchsorted(t, t_src, side="left")
     ok = idx < len(t)
     out[idx[ok]] = values[ok]
+    return out
+
+
+def px4_geometry(params: dict) -> list[tuple[float, float, float, float]] | None:
+    """(x, y, z, spin sign) per rotor from CA_ROTOR*_PX/PY/PZ/KM, in actuator order (FRD)."""
+    n = int(params.get("CA_ROTOR_COUNT", 0))
+    if n <= 0:
+        return None
+    out = []
+    for i in range(n):
+        try:
+            km = params[f"CA_ROTOR{i}_KM"]
+            out.append((params[f"CA_ROTOR{i}_PX"], params[f"CA_ROTOR{i}_PY"], params.get(f"CA_ROTOR{i}_PZ", 0.0),
+                        1.0 if km > 0 else -1.0))
+        except KeyError:
+            return None
     return out

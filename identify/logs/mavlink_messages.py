@@ -26,7 +26,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from identify.authority import normalised_command
-from identify.logs.common import MissingData, hold, interp_columns, median_rate, place_sparse
+from identify.logs.common import MissingData, hold, interp_columns, median_rate, place_sparse, px4_geometry
 from identify.model import LogSamples
 
 __all__ = ["FIELDS", "RotorModel", "Stream", "boot_s", "pwm_range", "rotor_model_from_params",
@@ -93,17 +93,9 @@ class RotorModel:
 
 def rotor_model_from_params(params: dict) -> RotorModel | None:
     """PX4's CA_ROTOR* geometry with THR_MDL_FAC, or None."""
-    n = int(params.get("CA_ROTOR_COUNT", 0))
-    if n <= 0:
+    rotors = px4_geometry(params)
+    if rotors is None:
         return None
-    rotors = []
-    for i in range(n):
-        try:
-            km = params[f"CA_ROTOR{i}_KM"]
-            rotors.append((params[f"CA_ROTOR{i}_PX"], params[f"CA_ROTOR{i}_PY"], params.get(f"CA_ROTOR{i}_PZ", 0.0),
-                           1.0 if km > 0 else -1.0))
-        except KeyError:
-            return None
     return RotorModel(tuple(rotors), abs(params.get("CA_ROTOR0_KM", 0.05)), expo=params.get("THR_MDL_FAC", 0.0),
                       source="CA_ROTOR* and THR_MDL_FAC")
 
