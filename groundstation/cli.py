@@ -269,14 +269,7 @@ def _load_confirmed(station, v, args, out):
     if not changes:
         return [], refused
     if not args.yes:
-        prompt = f"send {len(changes)} change(s) to vehicle {v.sysid}? [y/N] "
-        print(prompt, end="", file=out, flush=True)
-        try:
-            answer = input()
-        except (EOFError, OSError):  # no terminal to ask on
-            answer = ""
-        if answer.strip().lower() not in ("y", "yes"):
-            raise Failure("nothing sent: not confirmed (--yes sends without asking)", REFUSED)
+        _confirm(f"send {len(changes)} change(s) to vehicle {v.sysid}? [y/N] ", out)
     sent = []
     with station.lock:
         now = station.clock()
@@ -457,13 +450,7 @@ def run_autopilot(station, args, out) -> int:
             return OK
         raise Failure(f"nothing sent: {plan.refused}", REFUSED)
     if not args.yes:
-        print(f"send {len(plan.sets)} change(s) to {ap.description}? [y/N] ", end="", file=out, flush=True)
-        try:
-            answer = input()
-        except (EOFError, OSError):  # no terminal to ask on
-            answer = ""
-        if answer.strip().lower() not in ("y", "yes"):
-            raise Failure("nothing sent: not confirmed (--yes sends without asking)", REFUSED)
+        _confirm(f"send {len(plan.sets)} change(s) to {ap.description}? [y/N] ", out)
     sent = station.apply_autopilot(plan, ap.target_system)
     station.wait(lambda: not ap.applying, args.timeout + 5.0)
     refused = []
@@ -555,3 +542,14 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
+
+
+def _confirm(prompt: str, out) -> None:
+    """Ask on the terminal; anything but y/yes (or no terminal) sends nothing."""
+    print(prompt, end="", file=out, flush=True)
+    try:
+        answer = input()
+    except (EOFError, OSError):  # no terminal to ask on
+        answer = ""
+    if answer.strip().lower() not in ("y", "yes"):
+        raise Failure("nothing sent: not confirmed (--yes sends without asking)", REFUSED)
