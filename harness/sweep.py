@@ -67,7 +67,7 @@ from pathlib import Path
 import numpy as np
 
 PLANT_KEYS = ("inertia_scale", "Jxx", "Jyy", "Jzz", "motor_gain", "motor_tau", "gyro_noise", "gyro_quantization")
-BATCH_UNIFORM = ("ARC_MOD", "ARC_PARAMS", "ARC_CTRL", "ARC_MON")   # must be the same within one batch
+BATCH_UNIFORM = ("ARC_MOD", "ARC_PARAMS", "ARC_CTRL", "ARC_MON", "ARC_EST")   # must be the same within one batch
 DIVERGE_RATE = 2.0          # rad/s tracking error: as harness.scenarios.definitions.inertia_summary
 RECORD_PERIOD = 0.1         # s, the estimate history (the onboard's ARC_INERTIA rate)
 TRACK_EVERY = 10            # steps between tracking-error samples
@@ -206,9 +206,10 @@ def _build(spec: dict):
         values = [coerce(d, run.get(name, d.default)) for run in runs]
         params[name] = values[0] if all(v == values[0] for v in values) else np.array(values, dtype=float)
     # The thesis's test-stand gains unless the sweep sets them (as the case1-3 scenarios), and the
-    # drift monitor in its observing mode (ARC_MON 1): a sweep studies the adaptation law itself,
-    # and the batch controller does not vectorise the monitor's freeze (ARC_MON 2).
-    for name, value in (("ARC_K", 1.0), ("ARC_GAMMA", 1.0), ("ARC_MON", 1)):
+    # drift monitor in its observing mode (ARC_MON 1) and the law's own gradient (ARC_EST 0): a
+    # sweep studies the adaptation law itself, and the batch controller vectorises neither the
+    # monitor's freeze (ARC_MON 2) nor the least-squares rate model (ARC_EST 1).
+    for name, value in (("ARC_K", 1.0), ("ARC_GAMMA", 1.0), ("ARC_MON", 1), ("ARC_EST", 0)):
         if all(name not in run for run in runs):
             params[name] = coerce(defs[name], value)
     controller = BatchTestStandController(load_airframe(path), params, n)

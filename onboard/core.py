@@ -41,6 +41,7 @@ from onboard.estimation.excitation_monitor import ExcitationHold, ExcitationMoni
 from onboard.estimation.mass_estimator import MassEstimator, MassMode
 from onboard.estimation.mass_plausibility import CHECK_EVERY, MassPlausibility
 from onboard.estimation.motor_tau import SOURCE_NAMES, MotorTauLearner
+from onboard.estimation.rate_model import trusted_axes
 from onboard.events import Severity
 from onboard.vehicle_state import VehicleState
 from onboard.modes import flight_modes as flight
@@ -114,7 +115,7 @@ class OnboardCore(VehicleState, Commanding):
         n = self.mrac.n_params
         self.excitation = ExcitationMonitor(n, j_min=p["ARC_J_MIN"], j_max=p["ARC_J_MAX"])
         self.excitation_hold = ExcitationHold()
-        self.drift = DriftMonitor(n)
+        self.drift = DriftMonitor(n, abs_floor=drift_floor(self.allocator))
         self.monitor_trips = 0
         self._mon_acc = [0.0, 0.0, 0.0, 0.0, 0]   # since the last evaluation: dt, sum ex^2, ey^2, ez^2, samples
         self.baseline = ProportionalRateController(p["ARC_P_RATE"])
@@ -136,6 +137,7 @@ class OnboardCore(VehicleState, Commanding):
         self.manoeuvre = manoeuvre(test_stand, p["ARC_CAL_AXES"], p["ARC_CAL_SHAPE"], p["ARC_CAL_LOOP"])
         # Parameters read every sample, as fields.
         self.ctrl_kind = int(p["ARC_CTRL"])
+        self.rate_model_on = self._rate_model_wanted()
         self.monitor_mode = int(p["ARC_MON"])
         self.thrust_min_adapt = p["ARC_THR_MIN"]
 
@@ -163,6 +165,8 @@ class OnboardCore(VehicleState, Commanding):
         self.kn = kn
         self.allocator = Allocator(dataclasses.replace(self.airframe, kn=kn))
         self.max_thrust = self.allocator.max_thrust
+        if hasattr(self, "drift"):
+            self.drift.abs_floor = drift_floor(self.allocator)
         if hasattr(self, "mrac"):
             self.mrac.set_damping_bounds(*damping_bounds(self.allocator))
             if self.params["ARC_K"] < 0.0:   # the automatic K follows the torque authority
@@ -173,6 +177,11 @@ class OnboardCore(VehicleState, Commanding):
         """K per axis: ARC_K, or (ARC_K < 0) ARC_K_TIME times the torque authority per axis."""
         p = self.params
         return rate_gain(p["ARC_K"], p["ARC_K_TIME"], torque_authority(self.allocator))
+
+    def _rate_model_wanted(self) -> bool:
+        """ARC_EST = 1 applies to the MRAC law with the diagonal model (docs/adaptation.md sec. 8)."""
+        p = self.params
+        return int(p.get("ARC_EST", 0)) == 1 and int(p["ARC_CTRL"]) == 1 and self.mrac.n_params == 3
 
     def _mass_kn(self) -> float:
         """The thrust constant of the mass estimator: MASS_KN when set (thesis 6.3 case II), else allocation's."""
@@ -196,6 +205,9 @@ class OnboardCore(VehicleState, Commanding):
             self.ctrl_kind = int(p["ARC_CTRL"])
             self._build_rate_controller()
             self.excitation.set_bounds(p["ARC_J_MIN"], p["ARC_J_MAX"])
+            self._set_rate_model()
+        elif name == "ARC_EST":
+            self._set_rate_model()
         elif name == "ARC_MON":
             self.monitor_mode = int(value)
         elif name == "ARC_THR_MIN":
@@ -464,13 +476,19 @@ class OnboardCore(VehicleState, Commanding):
         excitation monitor's verdict); its fit every ESTIMATE_PERIOD_S, and with ARC_MOT_TAU < 0
         the law takes an identified T that differs by more than 5 %, never while calibrating."""
         learner = self.motor_tau_learner
+        rate_model = self.rate_model_on
         if speeds_meas is not None:
             fresh = self.esc_fresh
             self.esc_fresh = False
             learner.esc_step(self.t, self.rotor_cmd, speeds_meas if fresh else None)
+            if rate_model:
+                learner.rates.update(self.gyro, self.torque,
+                                     self.adapting and (self.supervisor.calibrating or True in self.excitation.excited))
         else:  # (adapting implies armed)
             learner.rates.update(self.gyro, self.torque,
                                  self.adapting and (self.supervisor.calibrating or True in self.excitation.excited))
+        if rate_model and self.t >= learner.next_rates_evaluation:
+            self._apply_rate_model(learner.evaluate_rates(self.t, self.motor_tau))
         if self.t < learner.next_evaluation:
             return
         learner.evaluate(self.t, speeds_meas is not None)
@@ -495,6 +513,29 @@ class OnboardCore(VehicleState, Commanding):
             self.calibration_restarts += 1
             self.supervisor.start_calibration(self.t, self.supervisor.calibration_duration)
             self.statustext(_INFO, "ARC: calibration restarted with the new motor T")
+
+    def _apply_rate_model(self, fits) -> None:
+        """The least-squares rate model's trusted axes into the law (ARC_EST = 1): their J, D and b
+        set, their gradient stopped (onboard/estimation/rate_model.py)."""
+        axes = trusted_axes(fits, self.params["ARC_J_MIN"], self.params["ARC_J_MAX"])
+        if not axes:
+            return
+        mrac = self.mrac
+        est, held = list(mrac.estimate), list(mrac.held)
+        damping, bias = list(mrac.damping), list(mrac.bias)
+        for axis, inertia, d, b in axes:
+            est[axis], damping[axis], bias[axis], held[axis] = inertia, d, b, True
+        mrac.set_estimate(est)
+        if mrac.damp_enabled:
+            mrac.set_damping_estimate(damping, bias)
+        mrac.set_held(held)
+
+    def _set_rate_model(self) -> None:
+        """ARC_EST, ARC_CTRL changed: the rate model on or off; off hands every axis back to the
+        law's gradient, from the values the model left."""
+        self.rate_model_on = self._rate_model_wanted()
+        if not self.rate_model_on:
+            self.mrac.set_held((False, False, False))
 
     def _model_speeds(self):
         """Rotor speeds the motor model predicts for the commands (gain x unit-gain PT1)."""
@@ -594,6 +635,20 @@ def damping_bounds(allocator) -> tuple[list, list]:
     authority = [0.5 * allocator.f_max * sum(abs(v) for v in row) for row in allocator.effectiveness[:3]]
     return ([DAMPING_AUTHORITY_FRACTION * a / DAMPING_RATE_REF for a in authority],
             [BIAS_AUTHORITY_FRACTION * a for a in authority])
+
+
+# The drift monitor's floor on an estimate's scale (DriftMonitor abs_floor: a moment near zero,
+# before it is learnt, counts as this large): the inertia a vehicle of this torque authority would
+# have at DRIFT_FLOOR_ACCEL rad/s^2 of angular acceleration authority, more than any multirotor
+# flies (the Hummingbird has 255, the drawn fleet 110 to 660), so the floor stays below the true
+# moments and scales with the vehicle (the Hummingbird keeps the 1.0e-3 kg m^2 it had as a
+# constant; a 4 kg octocopter's 0.01 instead of tripping on a 5e-5 move of a 0.09 kg m^2 moment).
+DRIFT_FLOOR_ACCEL = 1400.0
+
+
+def drift_floor(allocator) -> float:
+    """kg m^2: the largest per-axis torque authority over DRIFT_FLOOR_ACCEL."""
+    return max(torque_authority(allocator)) / DRIFT_FLOOR_ACCEL
 
 
 def _mass_mode(value) -> MassMode:

@@ -112,6 +112,8 @@ PARAMS: tuple[ParamDef, ...] = (
     _real("ARC_REF_TAU", 0.1, 0.005, 5.0, "s", "Time constant of the first-order rate reference model"),
     _real("ARC_MOT_TAU", -1.0, -1.0, 1.0, "s", "Motor time constant the law's actuator model assumes (sec. 5.3.2); < 0 (default -1): learnt in flight (ESC speeds, else the rate response), 0.05 s until identified; 0: no actuator model"),
     _int("ARC_PARAMS", 3, 3, 6, "Adapted inertia parameters", choices=((3, "diagonal"), (6, "full tensor"))),
+    _int("ARC_EST", 1, 0, 1, "Estimator of the diagonal inertia, damping and bias the MRAC law uses: the law's own gradient (eq. 5.20), or least squares on the rate response once an axis is identified (docs/adaptation.md sec. 8; MRAC with the diagonal model only)",
+         choices=((0, "gradient (eq. 5.20)"), (1, "least squares on the rate response"))),
     _int("ARC_DAMP", 1, 0, 1, "Rotational model: also learn the per-axis rate damping D (Nm s/rad) and torque bias b (Nm) of tau = J w' + w x J w + D w + b",
          choices=((0, "off (eq. 5.1)"), (1, "damping and bias"))),
     _int("ARC_MOD", 0, 0, 4, "Adaptation law modification",

@@ -30,7 +30,8 @@ def params(**overrides):
     # ARC_MON 1: the drift monitor warns only (the batch does not vectorise its freeze, ARC_MON 2)
     # ARC_NORM 0: the thesis's plain gradient law (the batch does not vectorise the normalisation)
     # ARC_DAMP 0: the thesis's rotational model (the batch does not vectorise the damping and bias columns)
-    values.update({"ARC_K": 1.0, "ARC_GAMMA": 1.0, "ARC_MON": 1, "ARC_NORM": 0.0, "ARC_DAMP": 0})
+    # ARC_EST 0: the law's own gradient (the batch does not vectorise the least-squares rate model)
+    values.update({"ARC_K": 1.0, "ARC_GAMMA": 1.0, "ARC_MON": 1, "ARC_NORM": 0.0, "ARC_DAMP": 0, "ARC_EST": 0})
     values.update(overrides)
     return values
 

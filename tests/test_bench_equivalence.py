@@ -479,6 +479,8 @@ def reference_mrac_update(m, des_x, des_y, des_z, p, q, r, dt, adapt=True):
             from onboard.control.mrac import BIAS_GAMMA, DAMP_GAMMA
             g = m.gamma
             for i in range(3):
+                if m.held[i]:     # an outside estimator owns this axis: no gradient step
+                    continue
                 d = m.damping[i] + -(DAMP_GAMMA * g[i]) * dt * h[i] * e[i]
                 b = m.bias[i] + -(BIAS_GAMMA * g[i]) * dt * h[3] * e[i]
                 m.damping[i] = min(max(d, 0.0), m.damping_max[i])
@@ -486,11 +488,14 @@ def reference_mrac_update(m, des_x, des_y, des_z, p, q, r, dt, adapt=True):
     if adapt:
         g = m.gamma
         step = [-g[c] * (ff[c] * ex + ff[n + c] * ey + ff[2 * n + c] * ez) * dt for c in range(n)]
+        step = [0.0 if c < 3 and m.held[c] else x for c, x in enumerate(step)]
         if m.modification is None:
             for c in range(n):
                 j[c] += step[c]
         else:
-            m.estimate = m.modification(j, step, ex, ey, ez, dt)
+            before = list(j)
+            m.estimate = [before[c] if c < 3 and m.held[c] else x
+                          for c, x in enumerate(m.modification(j, step, ex, ey, ez, dt))]
     if beta < 1.0:  # the exact advance of a752b55
         lead = dt - m.actuator_tau * beta
         wm[0] += (wrx - wm[0]) * beta + ax * lead
@@ -499,10 +504,12 @@ def reference_mrac_update(m, des_x, des_y, des_z, p, q, r, dt, adapt=True):
     return tx, ty, tz
 
 
-@pytest.mark.parametrize("n_params,tau,modified,damping", [
-    (3, 0.05, False, False), (3, 0.0, False, False), (6, 0.05, False, False), (3, 0.05, True, False),
-    (3, 0.05, False, True), (3, 0.0, False, True), (6, 0.05, False, True), (3, 0.05, True, True)])
-def test_mrac_update_is_bit_identical_to_the_general_loops(n_params, tau, modified, damping):
+@pytest.mark.parametrize("n_params,tau,modified,damping,held", [
+    (3, 0.05, False, False, None), (3, 0.0, False, False, None), (6, 0.05, False, False, None),
+    (3, 0.05, True, False, None), (3, 0.05, False, True, None), (3, 0.0, False, True, None),
+    (6, 0.05, False, True, None), (3, 0.05, True, True, None),
+    (3, 0.05, False, True, (True, False, True)), (3, 0.05, True, True, (False, True, False))])
+def test_mrac_update_is_bit_identical_to_the_general_loops(n_params, tau, modified, damping, held):
     import copy
 
     from onboard.control.modifications import make_modification
@@ -516,6 +523,11 @@ def test_mrac_update_is_bit_identical_to_the_general_loops(n_params, tau, modifi
     moved_d = moved_b = False
     if modified:
         fast.modification = make_modification(2, sigma=0.3, gamma=2.0, n_params=n_params)
+    if held:   # axes an outside estimator owns (the rate model): their J, D, b must not move
+        fast.set_estimate([4e-3, 5e-3, 6e-3])
+        fast.set_damping_estimate((0.01, 0.02, 0.005), (0.001, -0.002, 0.0005))
+        fast.set_held(held)
+    start = (list(fast.estimate), list(fast.damping), list(fast.bias))
     ref = copy.deepcopy(fast)
     for k in range(3000):
         des = [math.sin(0.003 * k + i) for i in range(3)]
@@ -532,6 +544,10 @@ def test_mrac_update_is_bit_identical_to_the_general_loops(n_params, tau, modifi
         assert moved_d and moved_b
     else:
         assert fast.damping == [0.0] * 3 and fast.bias == [0.0] * 3
+    if held:  # a held axis kept its J, D and b exactly; the others learnt
+        for i in range(3):
+            kept = (fast.estimate[i], fast.damping[i], fast.bias[i]) == (start[0][i], start[1][i], start[2][i])
+            assert kept == held[i], (i, fast.estimate, fast.damping, fast.bias)
 
 
 def test_allocation_speeds_are_the_thrusts_through_sqrt_exactly():

@@ -1,6 +1,6 @@
 """arc-scenario fleet: draw N random vehicles (docs/fleet.md) and fly each through the hover scenario.
 
-    arc-scenario fleet --count N --seed S [--jobs J] [--duration S] [--keep DIR] [--json] [--out FILE] [--journal FILE]
+    arc-scenario fleet --count N --seed S [--jobs J] [--duration S] [--param NAME=VALUE ...] [--keep DIR] [--json] [--out FILE] [--journal FILE]
 """
 
 from __future__ import annotations
@@ -10,6 +10,7 @@ import json
 import sys
 
 from harness.fleet.run import HOVER_DURATION_S
+from harness.scenarios.cli import parse_param
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -19,6 +20,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--jobs", type=int, default=1, help="flights at once (worker processes, one CPU each)")
     ap.add_argument("--duration", type=float, default=HOVER_DURATION_S,
                     help=f"simulated seconds per flight (default: the hover scenario's {HOVER_DURATION_S:g})")
+    ap.add_argument("--param", action="append", type=parse_param, default=[], metavar="NAME=VALUE",
+                    help="set an onboard parameter on every flight (repeatable; the defaults otherwise)")
     ap.add_argument("--keep", default=None, metavar="DIR", help="keep each vehicle's file and logs in DIR/NNN")
     ap.add_argument("--json", action="store_true", help="print one JSON object (vehicles, summary)")
     ap.add_argument("--out", default=None, metavar="FILE", help="also write the JSON object to FILE")
@@ -43,7 +46,7 @@ def main(argv=None) -> int:
 
     try:
         fleet = fly_fleet(args.count, args.seed, jobs=args.jobs, duration=args.duration, keep_dir=args.keep,
-                          journal=args.journal, progress=None if args.quiet else print_progress)
+                          journal=args.journal, params=dict(args.param), progress=None if args.quiet else print_progress)
     except (OSError, ValueError) as exc:
         print(f"arc-scenario fleet: {exc}", file=sys.stderr)
         return 1

@@ -54,8 +54,9 @@ def truth_figures(config) -> tuple[list[float] | None, float]:
 
 
 def fly_vehicle(seed: int, index: int, duration: float = HOVER_DURATION_S, keep_dir: str | None = None,
-                wall_timeout: float = 900.0) -> dict:
-    """Draw vehicle ``index`` of fleet ``seed``, fly the hover scenario with it, return its entry."""
+                wall_timeout: float = 900.0, params: dict | None = None) -> dict:
+    """Draw vehicle ``index`` of fleet ``seed``, fly the hover scenario with it, return its entry.
+    ``params``: onboard parameters set on every flight (the defaults otherwise)."""
     from harness.scenarios.run import run_scenario
     from sim.vehicle_file import load_vehicle_text
 
@@ -69,7 +70,7 @@ def fly_vehicle(seed: int, index: int, duration: float = HOVER_DURATION_S, keep_
     cpu_before = _children_cpu_s()
     try:
         result = run_scenario("hover", vehicle=str(path), seed=seed * 1000 + index, duration=duration,
-                              wall_timeout=wall_timeout, keep_dir=str(workdir / "run"))
+                              params=params, wall_timeout=wall_timeout, keep_dir=str(workdir / "run"))
     except (RuntimeError, TimeoutError, OSError, ValueError) as exc:
         return failed_entry(vehicle.draw, str(exc), damping_true=damping_true, motor_tau_true=tau_true)
     finally:
@@ -120,7 +121,8 @@ def _pin_worker(cpus) -> None:
 
 
 def fly_fleet(count: int, seed: int, *, jobs: int = 1, duration: float = HOVER_DURATION_S,
-              keep_dir: str | None = None, progress=None, journal: str | None = None) -> dict:
+              keep_dir: str | None = None, progress=None, journal: str | None = None,
+              params: dict | None = None) -> dict:
     """Fly ``count`` vehicles of fleet ``seed`` with ``jobs`` flights at once; the fleet JSON object
     (``vehicles`` in index order, ``summary``), with the wall time of the whole fleet.
 
@@ -145,14 +147,14 @@ def fly_fleet(count: int, seed: int, *, jobs: int = 1, duration: float = HOVER_D
 
     try:
         with _bytecode_cache():
-            _fly_all(count, seed, jobs, duration, keep_dir, done)
+            _fly_all(count, seed, jobs, duration, keep_dir, done, params)
     finally:
         if journal_file is not None:
             journal_file.close()
     entries.sort(key=lambda e: e["index"])
     summary = fleet_summary(entries)
     cpu = [e.get("cpu_time_s") for e in entries if e.get("cpu_time_s") is not None]
-    summary.update({"seed": seed, "jobs": jobs, "duration_s": duration,
+    summary.update({"seed": seed, "jobs": jobs, "duration_s": duration, "params": dict(params or {}),
                     "wall_time_s": time.monotonic() - started,
                     "cpu_time_s": sum(cpu), "cpu_time_per_vehicle_s": sum(cpu) / len(cpu) if cpu else None})
     return {"vehicles": entries, "summary": summary}
@@ -176,10 +178,10 @@ def read_journal(text: str) -> dict:
     return {"vehicles": entries, "summary": fleet_summary(entries)}
 
 
-def _fly_all(count, seed, jobs, duration, keep_dir, done) -> None:
+def _fly_all(count, seed, jobs, duration, keep_dir, done, params=None) -> None:
     if jobs == 1:
         for i in range(count):
-            done(fly_vehicle(seed, i, duration, keep_dir))
+            done(fly_vehicle(seed, i, duration, keep_dir, params=params))
     else:
         ctx = multiprocessing.get_context("spawn")
         cpus = ctx.Queue()
@@ -192,7 +194,7 @@ def _fly_all(count, seed, jobs, duration, keep_dir, done) -> None:
                 cpus.put(allowed[k % len(allowed)])
         with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_pin_worker,
                                  initargs=(cpus,)) as pool:
-            futures = [pool.submit(fly_vehicle, seed, i, duration, keep_dir) for i in range(count)]
+            futures = [pool.submit(fly_vehicle, seed, i, duration, keep_dir, params=params) for i in range(count)]
             for future in as_completed(futures):
                 done(future.result())
 

@@ -36,8 +36,9 @@ class Scenario:
 # and composite cases (K = 0.1) run the plain law too: the normalised law reads Gamma per unit of K
 # (docs/adaptation.md), so K = Gamma = 0.1 would learn ten times slower.
 # The thesis's actuator model is pinned too (T = 0.05 s, sec. 5.3.2), not learnt (ARC_MOT_TAU < 0),
-# and its rotational model eq. 5.1 (ARC_DAMP = 0: no learnt damping or bias columns).
-_THESIS_GAINS = {"ARC_K": 1.0, "ARC_GAMMA": 1.0, "ARC_NORM": 0.0, "ARC_MOT_TAU": 0.05, "ARC_DAMP": 0}
+# and its rotational model eq. 5.1 (ARC_DAMP = 0: no learnt damping or bias columns), and the law's
+# own gradient as the estimator (ARC_EST = 0, not the least-squares rate model).
+_THESIS_GAINS = {"ARC_K": 1.0, "ARC_GAMMA": 1.0, "ARC_NORM": 0.0, "ARC_MOT_TAU": 0.05, "ARC_DAMP": 0, "ARC_EST": 0}
 
 SCENARIOS = {
     "case1": Scenario(
@@ -73,13 +74,14 @@ SCENARIOS = {
         "600 s; reference model 0.5 s (the tracking error of thesis fig. 5.10 stays within 0.4 rad/s)",
         test_stand=True, duration=600.0, gyro_noise=0.005, gyro_quantization=0.01,
         params={"ARC_K": 0.1, "ARC_GAMMA": 0.1, "ARC_REF_TAU": 0.5, "ARC_CAL_AXES": 4, "ARC_CAL_SHAPE": 1,
-                "ARC_CAL_LOOP": 1, "ARC_MON": 1, "ARC_NORM": 0.0, "ARC_MOT_TAU": 0.05, "ARC_DAMP": 0},
+                "ARC_CAL_LOOP": 1, "ARC_MON": 1, "ARC_NORM": 0.0, "ARC_MOT_TAU": 0.05, "ARC_DAMP": 0,
+                "ARC_EST": 0},
         thesis="fig. 5.9: the estimates drift, bursting after about 600 s; fig. 5.10: with the dead-zone Jzz converges"),
     "composite": Scenario(
         "composite", "thesis sec. 5.3.5: MRAC and composite adaptation on the same inputs and noise (two runs, same seed)",
         test_stand=True, duration=19.0, gyro_noise=0.005,
         params={"ARC_K": 0.1, "ARC_GAMMA": 0.1, "ARC_GAMMA_RLS": 200.0, "ARC_NORM": 0.0, "ARC_MOT_TAU": 0.05,
-                "ARC_DAMP": 0},
+                "ARC_DAMP": 0, "ARC_EST": 0},
         thesis="fig. 5.12: composite adaptation's tracking error about half of MRAC's"),
     "products": Scenario(
         "products", "full inertia tensor: the six-parameter law (eq. 5.3/5.4) on a vehicle with products of inertia",

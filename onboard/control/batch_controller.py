@@ -94,6 +94,8 @@ class BatchTestStandController:
         if self.mod not in (MOD_NONE, MOD_DEADZONE, MOD_SIGMA, MOD_EMOD):
             raise NotImplementedError("batch: ARC_MOD 0..3 (the projection is not vectorised)")
         self.smooth = bool(smooth_deadzone)
+        if _uniform(p.get("ARC_EST", 0), "ARC_EST") != 0:
+            raise NotImplementedError("batch: ARC_EST 0 only (the least-squares rate model is not vectorised)")
         if _uniform(p.get("ARC_MON", 0), "ARC_MON") == 2:
             raise NotImplementedError("batch: ARC_MON 2 (freeze on drift) is not vectorised; 0 and 1 only observe")
         self.k_gain = _vec(p["ARC_K"], n, "ARC_K")

@@ -139,6 +139,7 @@ class RateMRAC:
         self.set_damping(damping)
         if inertia0 is not None:
             self.set_estimate(inertia0)
+        self.held = (False, False, False)  # axes whose J, D, b an outside estimator sets (no gradient step)
         self.modification = None  # callable(estimate, step, ex, ey, ez, dt) -> new estimate, see onboard/control/modifications.py
         self.reset_tracking()
 
@@ -156,6 +157,17 @@ class RateMRAC:
         self.k_gain = k
         self.gamma = [float(x) for x in g]
         self._act_dt = -1.0  # recompute kappa and the gains the law uses
+
+    def set_held(self, held) -> None:
+        """Axes (3 bools) whose diagonal inertia, damping and bias the law no longer adapts: an
+        outside estimator sets them (``set_estimate``, ``set_damping_estimate``).  The diagonal
+        model only; the other axes adapt as before."""
+        held = tuple(bool(h) for h in held)
+        if len(held) != 3:
+            raise ValueError(f"held needs 3 flags, got {held}")
+        if any(held) and self.n_params != 3:
+            raise ValueError("held axes need the diagonal model (3 parameters)")
+        self.held = held
 
     def set_norm_margin(self, margin: float) -> None:
         """Fraction c of the adaptation loop's stability limit the normalised law may use; 0: plain law."""
@@ -370,6 +382,21 @@ class RateMRAC:
                     v0 *= m
                     v1 *= m
                     v2 *= m
+            held = self.held
+            if held[0] or held[1] or held[2]:
+                # an outside estimator owns these axes (set_held): no gradient step on them
+                if held[0]:
+                    s0 = 0.0
+                    if damp:
+                        u0 = v0 = 0.0
+                if held[1]:
+                    s1 = 0.0
+                    if damp:
+                        u1 = v1 = 0.0
+                if held[2]:
+                    s2 = 0.0
+                    if damp:
+                        u2 = v2 = 0.0
             if damp:
                 # projection onto the box 0 <= D <= D_max, |b| <= b_max: the clamp (diagonal Gamma)
                 dm, bm = self.damping_max, self.bias_max
@@ -390,7 +417,10 @@ class RateMRAC:
                 j[1] = j1 + s1
                 j[2] = j2 + s2
             else:
-                self.estimate = self.modification(j, [s0, s1, s2], ex, ey, ez, dt)
+                new = self.modification(j, [s0, s1, s2], ex, ey, ez, dt)
+                if held[0] or held[1] or held[2]:   # (leakage and projection leave held axes alone)
+                    new = [j0 if held[0] else new[0], j1 if held[1] else new[1], j2 if held[2] else new[2]]
+                self.estimate = new
 
         # Advance the actuator-model reference to the next sample, exactly (see _update_general).
         if beta < 1.0:

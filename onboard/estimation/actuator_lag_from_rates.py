@@ -374,6 +374,14 @@ class ActuatorLagFromRates:
         # V between candidates k and k+1 (eq. 4): the cross term s_k,k+1 - r_k^T theta_k+1
         cross = [sx - sum(x * y for x, y in zip(r_by_candidate[k], thetas[k + 1]))
                  for k, sx in enumerate(self._x[a])]
+        # (R^-1)_00, J's share of the parameter covariance: x = R^-1 e_0 through L
+        zv = [0.0] * 4
+        for i in range(4):
+            zv[i] = ((1.0 if i == 0 else 0.0) - sum(L[i][m] * zv[m] for m in range(i))) / L[i][i]
+        x0 = 0.0
+        for i in range(4):
+            x0 += zv[i] * zv[i]     # (R^-1)_00 = |L^-1 e_0|^2
+        self._rinv00 = x0
         return thetas, vs, cross
 
     def _refine(self, vs, cross):
@@ -411,6 +419,39 @@ class ActuatorLagFromRates:
         if not rel <= self.max_rel_std:
             return LagEstimate(held, rel, False, f"data does not determine T (rel. std {rel:.2f}): too little excitation", t_fit)
         return LagEstimate(t_fit, rel, True, "", t_fit)
+
+    def fit_at(self, time_constant: float) -> list:
+        """Per axis, the model with the lag fixed at ``time_constant`` (s; the mixture of the two
+        candidates around it, eq. 4, clamped to the grid): ``(AxisFit, rel_std_J, seconds)``, or
+        None for an axis without data.  rel_std_J: J's standard deviation over J, from
+        V / N_eff (R^-1)_00 (the residual variance with the correlated samples counted as N_eff,
+        as in ``estimate``).  For the rate law, whose actuator model has this T (allocates; call
+        at a few Hz)."""
+        cand = self.candidates
+        t = min(max(float(time_constant), cand[0]), cand[-1]) if _isfinite(time_constant) else self.prior
+        k = 0
+        while k + 2 < len(cand) and cand[k + 1] <= t:
+            k += 1
+        f = (t - cand[k]) / (cand[k + 1] - cand[k])
+        f = 0.0 if f < 0.0 else 1.0 if f > 1.0 else f
+        h = self.dt * self.decimation
+        out = []
+        for a in range(3):
+            n_raw = self._sw[a] / self._w[a]
+            seconds = n_raw * h
+            sol = self._solve_axis(a) if n_raw > 10 else None
+            if sol is None:
+                out.append(None)
+                continue
+            thetas, vs, cross = sol
+            th = [(1.0 - f) * x0 + f * x1 for x0, x1 in zip(thetas[k], thetas[k + 1])]
+            v = (1.0 - f) ** 2 * vs[k] + f * f * vs[k + 1] + 2.0 * f * (1.0 - f) * cross[k]
+            n_eff = max(1.0, seconds * self.lam / 4.0)
+            var_j = max(v, 0.0) / n_eff * self._rinv00
+            rel = math.sqrt(var_j) / abs(th[0]) if th[0] != 0.0 else math.inf
+            lag = LagEstimate(t, math.nan, False, "fixed", t)
+            out.append((AxisFit(th[0], th[1], th[2], th[3], lag), rel, seconds))
+        return out
 
     def estimate(self) -> RatesLagResult:
         """Per-axis J, D, c, b and T; the vehicle's T from all axes (allocates; call at a few Hz)."""

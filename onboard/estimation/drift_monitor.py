@@ -20,7 +20,9 @@ was known good, so the caller can restore it before the burst grows:
   vehicle that has always tracked badly is not "bursting").  The averages are bias-corrected
   (divided by 1 - (1 - a)^k, the weight of the k samples seen so far), so early on the slow RMS is
   the RMS of the history there is, and a learning transient that decays (its envelope falls) does
-  not look like growth.  A last resort catches a burst too fast, or a growth too slow (linear),
+  not look like growth.  While an axis is excited with no converged value yet (learning it for
+  the first time) the envelope test waits: the error of an axis not yet learnt is the missing
+  feed-forward, not a burst.  A last resort catches a burst too fast, or a growth too slow (linear),
   for the envelope test: ||e|| itself above ``error_limit`` (default 0.8 rad/s, below the 1 rad/s
   the scenario allows; gyro noise is two orders of magnitude smaller).  The tests are armed after ``arm_time`` s (default
   2 mid_tau) or as soon as some estimate has converged.
@@ -206,7 +208,13 @@ class DriftMonitor:
         if not flag and self.check_bursting:
             if armed:
                 floor2 = self.error_floor * self.error_floor
-                if mid > floor2 and mid > self.ratio * self.ratio * slow:
+                # An axis excited for the first time (no converged value yet) is learning: its
+                # error rises from the level of the axes learnt before (the ratio test) to what
+                # the missing feed-forward leaves, J w_ref' / K, which exceeds the floor on a
+                # heavy vehicle's weak yaw (a 4 kg octocopter: 0.12 rad/s).  The envelope test
+                # waits for it; the error limit below stays armed throughout.
+                learning = any(excited[c] and converged_estimate[c] is None for c in range(min(n, 3)))
+                if not learning and mid > floor2 and mid > self.ratio * self.ratio * slow:
                     flag = FLAG_BURSTING
                     reason = (f"bursting: tracking error RMS {_sqrt(mid):.3g} rad/s over {self.mid_tau:g} s, "
                               f"{_sqrt(mid / slow) if slow > 0 else math.inf:.3g}x its {self.slow_tau:g} s RMS")

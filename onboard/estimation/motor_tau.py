@@ -57,6 +57,10 @@ class MotorTauLearner:
         self._block_t = None         # s, time of the last ESC sample
         self.esc_samples = 0         # ESC samples learnt from
         self.next_evaluation = 0.0   # s, sample time of the next ``evaluate``
+        # With the rate model on (ARC_EST = 1) its fit at the law's T runs half a period after
+        # the T fit: each takes up to about a millisecond here, and two in one control step
+        # would delay that step by two.
+        self.next_rates_evaluation = 0.5 * ESTIMATE_PERIOD_S
         self.source = SOURCE_PARAMETER   # where the latest estimate came from (ESC or rates)
         self.estimate = math.nan     # s, the latest identified T (NaN until one is)
         self.rel_std = math.nan
@@ -128,6 +132,18 @@ class MotorTauLearner:
             self.estimate = veh.time_constant
             self.rel_std = veh.rel_std
             self.source = source
+
+    def evaluate_rates(self, t: float, time_constant: float) -> list:
+        """The rates fit with the lag fixed at ``time_constant`` (s, the law's T), per axis
+        (``ActuatorLagFromRates.fit_at``), for the rate model; at ``next_rates_evaluation``."""
+        self.next_rates_evaluation = t + ESTIMATE_PERIOD_S
+        return self.rates.fit_at(time_constant)
+
+    def forget_rates(self) -> None:
+        """Forget the rates fit's data (the inertia was reset), keep the T in use as its prior."""
+        best = self.best
+        self.rates.reset()
+        self.rates.restore([best] * 3, best)
 
     def proposal(self, current: float):
         """The T [s] the law should switch to from ``current``, or None (not identified, or within

@@ -61,6 +61,8 @@ class Commanding:
             init = [p["ARC_JXX_INIT"], p["ARC_JYY_INIT"], p["ARC_JZZ_INIT"]] + [0.0] * (self.mrac.n_params - 3)
             self.rate_ctrl.set_estimate(init)
             self.mrac.set_damping_estimate((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+            self.mrac.set_held((False, False, False))   # the rate model learns again from nothing
+            self.motor_tau_learner.forget_rates()
             self.drift.release()
             self.excitation.reset()
         if mask & 2:
