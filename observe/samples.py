@@ -12,7 +12,7 @@ import threading
 
 import numpy as np
 
-from identify.logs.mavlink_messages import FIELDS, WIDTH, boot_s
+from identify.logs.mavlink_messages import FIELDS, WIDTH, boot_s, stream_columns
 
 __all__ = ["Ring", "StreamBuffers"]
 
@@ -85,10 +85,7 @@ class StreamBuffers:
             t, v = t[ok], v[ok]
             if not len(t):
                 continue
-            order = np.argsort(t, kind="stable")
-            t, v = t[order], v[order]
-            keep = np.concatenate(([True], np.diff(t) > 0.0))
-            stream[kind] = (t[keep], v[keep])
+            stream[kind] = stream_columns(kind, t, v)
         pairs_arr = np.concatenate(pairs) if pairs else np.zeros((0, 2))
         heartbeats = np.column_stack([hb[:, 0], hb[:, 2:5]]) if len(hb) else np.zeros((0, 4))
         return stream, heartbeats, pairs_arr

@@ -20,7 +20,8 @@ AP_LOOP_FRACTION = 0.8
 # message ids (common.xml)
 MSG_ID = {"HIGHRES_IMU": 105, "SCALED_IMU": 26, "RAW_IMU": 27, "ATTITUDE_QUATERNION": 31, "ATTITUDE": 30,
           "SERVO_OUTPUT_RAW": 36, "ACTUATOR_OUTPUT_STATUS": 375, "ACTUATOR_CONTROL_TARGET": 140,
-          "ESC_STATUS": 291, "LOCAL_POSITION_NED": 32, "EXTENDED_SYS_STATE": 245, "ATTITUDE_TARGET": 83}
+          "ESC_STATUS": 291, "LOCAL_POSITION_NED": 32, "EXTENDED_SYS_STATE": 245, "ATTITUDE_TARGET": 83,
+          "ESC_TELEMETRY_1_TO_4": 11030, "ESC_TELEMETRY_5_TO_8": 11031}    # the last two: ardupilotmega.xml
 MSG_NAME = {v: k for k, v in MSG_ID.items()}
 
 
@@ -49,7 +50,8 @@ _ARDUPILOT = (
     Need("motor outputs", ("SERVO_OUTPUT_RAW",), True),
     Need("thrust setpoint", ("ATTITUDE_TARGET",), True),
     Need("land state", ("EXTENDED_SYS_STATE",), True),
-    Need("rotor speeds", ("ESC_STATUS",), False, 50.0, required=False),
+    # one interval for all: ArduPilot sends ESC_TELEMETRY_5_TO_8 (and on) with it, for the ESCs it has
+    Need("rotor speeds", ("ESC_TELEMETRY_1_TO_4",), False, 50.0, required=False),
     Need("position", ("LOCAL_POSITION_NED",), False, 10.0, required=False),
 )
 

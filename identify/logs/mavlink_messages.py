@@ -8,8 +8,13 @@ that order. ``read_tlog`` builds the columns from a file, ``observe`` from a liv
 Units: HIGHRES_IMU rad/s and m/s^2; SCALED_IMU and ArduPilot's RAW_IMU mrad/s and milli-g;
 ATTITUDE_QUATERNION / ATTITUDE rad/s (the filtered rates the rate loop uses); SERVO_OUTPUT_RAW
 PWM us, normalised with the autopilot's PWM range (PWM_MAIN_MIN/MAX, MOT_PWM_MIN/MAX, else
-1000-2000 us); ACTUATOR_OUTPUT_STATUS as sent; ESC_STATUS rpm; EXTENDED_SYS_STATE's landed_state;
-ATTITUDE_TARGET's thrust 0..1; ACTUATOR_CONTROL_TARGET group 0 the normalised torque and thrust.
+1000-2000 us); ACTUATOR_OUTPUT_STATUS as sent; EXTENDED_SYS_STATE's landed_state; ATTITUDE_TARGET's
+thrust 0..1; ACTUATOR_CONTROL_TARGET group 0 the normalised torque and thrust.
+
+Rotor speeds: ESC_STATUS (PX4; rpm, four rotors a message from ``index``, its own time_usec), else
+ArduPilot's ESC_TELEMETRY_1_TO_4 and ESC_TELEMETRY_5_TO_8 (ardupilotmega.xml: rpm, unsigned, after
+ArduPilot's pole-count scaling; no clock of their own: placed at the latest boot time seen, which in
+ArduPilot's stream is the sample they go out with).
 
 The rate controller's command: ARC_RATE_LOOP (ARC's torque in N m), else ACTUATOR_CONTROL_TARGET
 (PX4 up to 1.13), else rebuilt from the motor outputs with a rotor model (identify.authority:
@@ -29,8 +34,8 @@ from identify.authority import normalised_command
 from identify.logs.common import MissingData, hold, interp_columns, median_rate, place_sparse, px4_geometry
 from identify.model import LogSamples
 
-__all__ = ["FIELDS", "RotorModel", "Stream", "boot_s", "pwm_range", "rotor_model_from_params",
-           "samples_from_messages"]
+__all__ = ["ESC_TELEMETRY_FIRST", "FIELDS", "RotorModel", "Stream", "boot_s", "pwm_range",
+           "rotor_model_from_params", "samples_from_messages", "stream_columns"]
 
 G = 9.80665
 _MAV_STATE_ACTIVE = 4
@@ -56,12 +61,17 @@ FIELDS: dict[str, Callable] = {
     "SERVO_OUTPUT_RAW": _servos,
     "ACTUATOR_OUTPUT_STATUS": lambda m: list(m.actuator[:8]) + [m.active],
     "ESC_STATUS": lambda m: list(m.rpm) + [m.index],
+    "ESC_TELEMETRY_1_TO_4": lambda m: list(m.rpm),
+    "ESC_TELEMETRY_5_TO_8": lambda m: list(m.rpm),
     "EXTENDED_SYS_STATE": lambda m: [m.landed_state],
     "ATTITUDE_TARGET": lambda m: [m.thrust],
 }
 WIDTH = {"ARC_RATE_LOOP": 7, "ACTUATOR_CONTROL_TARGET": 5, "HIGHRES_IMU": 6, "SCALED_IMU": 6, "RAW_IMU": 6,
          "ATTITUDE_QUATERNION": 7, "ATTITUDE": 5, "SERVO_OUTPUT_RAW": 8, "ACTUATOR_OUTPUT_STATUS": 9,
-         "ESC_STATUS": 5, "EXTENDED_SYS_STATE": 1, "ATTITUDE_TARGET": 1}
+         "ESC_STATUS": 5, "ESC_TELEMETRY_1_TO_4": 4, "ESC_TELEMETRY_5_TO_8": 4, "EXTENDED_SYS_STATE": 1,
+         "ATTITUDE_TARGET": 1}
+# ArduPilot's ESC telemetry: message -> its first rotor
+ESC_TELEMETRY_FIRST = {"ESC_TELEMETRY_1_TO_4": 0, "ESC_TELEMETRY_5_TO_8": 4}
 
 Stream = dict      # kind -> (boot_s (N,), values (N, WIDTH[kind])), boot_s increasing
 
@@ -107,6 +117,52 @@ def pwm_range(params: dict) -> tuple[float, float]:
         if lo > 0.0 and hi > lo:
             return float(lo), float(hi)
     return 1000.0, 2000.0
+
+
+def stream_columns(kind: str, boot: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One kind's rows in time order, a repeated time dropped (a message received twice), for the
+    ``Stream``: ESC_STATUS's rows are repeated per block of four rotors at one time_usec, so there a
+    repeat is a repeated (time, index)."""
+    boot = np.asarray(boot, dtype=float)
+    values = np.asarray(values, dtype=float).reshape(len(boot), WIDTH[kind])
+    if kind == "ESC_STATUS":
+        order = np.lexsort((boot, values[:, 4]))
+        b, v = boot[order], values[order]
+        keep = np.concatenate(([True], (np.diff(b) > 0.0) | (np.diff(v[:, 4]) != 0.0)))
+        b, v = b[keep], v[keep]
+        order = np.argsort(b, kind="stable")
+        return b[order], v[order]
+    order = np.argsort(boot, kind="stable")
+    b, v = boot[order], values[order]
+    keep = np.concatenate(([True], np.diff(b) > 0.0))
+    return b[keep], v[keep]
+
+
+def _rotor_speeds(stream: Stream, t: np.ndarray, n_motors: int | None) -> np.ndarray | None:
+    """(N, rotors) rotor speeds, rad/s, NaN between samples: ESC_STATUS, else ESC_TELEMETRY_*."""
+    blocks = []                      # (first rotor, times, rpm (K, 4))
+    got = stream.get("ESC_STATUS")
+    if got is not None and len(got[0]):
+        te, es = got
+        first = es[:, 4].astype(int)
+        blocks = [(b, te[first == b], es[first == b, :4]) for b in sorted(set(first.tolist()))]
+    else:
+        for kind, b in ESC_TELEMETRY_FIRST.items():
+            got = stream.get(kind)
+            if got is not None and len(got[0]):
+                # placed at the latest boot time seen, which may be a millisecond clock: from 1 us earlier
+                blocks.append((b, got[0] - _CLOCK_SLACK_S, got[1]))
+    if not blocks:
+        return None
+    width = max(b for b, _, _ in blocks) + 4
+    if n_motors:
+        width = min(width, max(n_motors, 4))
+    esc = np.full((len(t), width), np.nan)
+    for b, te, rpm in blocks:
+        cols = min(4, width - b)
+        if cols > 0:
+            esc[:, b:b + cols] = place_sparse(te, np.abs(rpm[:, :cols]) * _RPM_TO_RAD_S, t)
+    return esc
 
 
 def samples_from_messages(stream: Stream, heartbeats: np.ndarray, pairs: np.ndarray | None, *,
@@ -214,21 +270,7 @@ def samples_from_messages(stream: Stream, heartbeats: np.ndarray, pairs: np.ndar
         tilt = np.cos(ang[:, 0]) * np.cos(ang[:, 1])
 
     motors = hold(motors_t, motors_v, t) if motors_t is not None else None
-    esc = None
-    te, es = series("ESC_STATUS")
-    if te is not None:
-        # four rotors per message, its index the first one's (0, 4, ...): each block placed on its own
-        first = es[:, 4].astype(int)
-        blocks = sorted(set(first.tolist()))
-        width = max(blocks) + 4
-        if motors_v is not None:
-            width = min(width, max(motors_v.shape[1], 4))
-        esc = np.full((len(t), width), np.nan)
-        for b in blocks:
-            sel = first == b
-            cols = min(4, width - b)
-            if cols > 0:
-                esc[:, b:b + cols] = place_sparse(te[sel], np.abs(es[sel, :cols]) * _RPM_TO_RAD_S, t)
+    esc = _rotor_speeds(stream, t, motors_v.shape[1] if motors_v is not None else None)
 
     # airborne: EXTENDED_SYS_STATE's land state, else the heartbeat's ACTIVE state
     tx, ext = series("EXTENDED_SYS_STATE")

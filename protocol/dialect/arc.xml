@@ -2,7 +2,9 @@
 <!-- ARC: adaptive rate control for multirotors (MRAC with online inertia and mass estimation).
      Equation numbers refer to T. Hinzmann, "Adaptive Rate Control for Multirotor UAVs", ETH Zurich ASL, 2014.
      Message ids 46000-46009 are reserved for ARC (clear of every dialect pymavlink ships: see
-     tests/test_protocol_dialect.py). Regenerate protocol/arc_mavlink.py with
+     tests/test_protocol_dialect.py). Beside them: ESC_STATUS from upstream common.xml and
+     ESC_TELEMETRY_1_TO_4 / 5_TO_8 from ardupilotmega.xml (ArduPilot's rotor speeds), on the wire as
+     there. Regenerate protocol/arc_mavlink.py with
      `python -m protocol.dialect.regenerate` after editing this file. -->
 <mavlink>
   <include>common.xml</include>
@@ -187,6 +189,24 @@
       <field type="int32_t[4]" name="rpm" units="rpm">Reported motor RPM from each ESC (negative for reverse rotation).</field>
       <field type="float[4]" name="voltage" units="V">Voltage measured from each ESC.</field>
       <field type="float[4]" name="current" units="A">Current measured from each ESC.</field>
+    </message>
+    <message id="11030" name="ESC_TELEMETRY_1_TO_4">
+      <description>ESC Telemetry Data for ESCs 1 to 4, matching data sent by BLHeli ESCs (as in ArduPilot's ardupilotmega.xml, id 11030: ArduPilot's rotor speeds, which the observer and the tlog reader use).</description>
+      <field type="uint8_t[4]" name="temperature" units="degC">Temperature.</field>
+      <field type="uint16_t[4]" name="voltage" units="cV">Voltage.</field>
+      <field type="uint16_t[4]" name="current" units="cA">Current.</field>
+      <field type="uint16_t[4]" name="totalcurrent" units="mAh">Total current.</field>
+      <field type="uint16_t[4]" name="rpm" units="rpm">RPM (eRPM).</field>
+      <field type="uint16_t[4]" name="count">count of telemetry packets received (wraps at 65535).</field>
+    </message>
+    <message id="11031" name="ESC_TELEMETRY_5_TO_8">
+      <description>ESC Telemetry Data for ESCs 5 to 8, matching data sent by BLHeli ESCs (as in ArduPilot's ardupilotmega.xml, id 11031).</description>
+      <field type="uint8_t[4]" name="temperature" units="degC">Temperature.</field>
+      <field type="uint16_t[4]" name="voltage" units="cV">Voltage.</field>
+      <field type="uint16_t[4]" name="current" units="cA">Current.</field>
+      <field type="uint16_t[4]" name="totalcurrent" units="mAh">Total current.</field>
+      <field type="uint16_t[4]" name="rpm" units="rpm">RPM (eRPM).</field>
+      <field type="uint16_t[4]" name="count">count of telemetry packets received (wraps at 65535).</field>
     </message>
     <message id="46000" name="ARC_INERTIA">
       <description>Inertia estimate of the adaptive rate controller (the adapted parameter vector of eq. 5.20).</description>
