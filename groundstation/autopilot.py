@@ -266,13 +266,14 @@ class ObservedAutopilot:
         return f"{who} {self.target_system}/{self.target_component}"
 
     def landed(self, now: float) -> tuple[bool, str]:
-        """(known landed, how it was judged): EXTENDED_SYS_STATE if the autopilot sends it, else disarmed."""
+        """(known landed, how it was judged): EXTENDED_SYS_STATE while the autopilot sends it, else
+        disarmed (a landed state older than STALE_S is not taken: the autopilot may have rebooted)."""
         if self.heartbeat_t is None and self.landed_t is None:
             return False, f"unknown: no HEARTBEAT or EXTENDED_SYS_STATE from {self.description}"
         last = max(t for t in (self.heartbeat_t, self.landed_t) if t is not None)
         if now - last > STALE_S:
             return False, f"unknown: nothing from {self.description} for {now - last:.0f} s"
-        if self.landed_t is not None and self.landed_state in _LANDED:
+        if self.landed_t is not None and now - self.landed_t <= STALE_S and self.landed_state in _LANDED:
             state = self.landed_state
             return state == mavlink.MAV_LANDED_STATE_ON_GROUND, landed_name(state)
         if self.armed is False:

@@ -13,7 +13,8 @@ ARC_AUTOPILOT_GAIN once a second, ARC_MASS with the hover thrust (``thrust``: no
 the autopilot's own unit; ``mass`` NaN), STATUSTEXT for what it got, was refused and lost.
 
 Routing (docs/observe.md): everything the autopilot sends that a ground station needs for its
-parameters (HEARTBEAT, PARAM_VALUE, PARAM_ERROR, STATUSTEXT) goes on to the GCS link; from the
+parameters (HEARTBEAT, PARAM_VALUE, PARAM_ERROR, STATUSTEXT) goes on to the GCS link, and its
+EXTENDED_SYS_STATE (is it landed?) on a change and once a second; from the
 GCS only the parameter protocol addressed to the autopilot (PARAM_REQUEST_LIST/READ, PARAM_SET)
 goes on to the autopilot, byte for byte under the GCS's own ids. The observer itself sends the
 autopilot nothing but COMMAND_LONG SET_MESSAGE_INTERVAL and parameter reads (PARAM_REQUEST_LIST/READ).
@@ -39,6 +40,8 @@ MIN_REFRESH_S = 2.0
 REFRESH_DUTY = 8.0                # wait at least this many times the last identification's duration
 _FORWARD_UP = ("HEARTBEAT", "PARAM_VALUE", "PARAM_ERROR", "STATUSTEXT")
 _FORWARD_DOWN = ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET")
+_EXTENDED_SYS_STATE_ID = 245
+LAND_STATE_PERIOD_S = 1.0         # EXTENDED_SYS_STATE to the GCS at least this often while it comes, and on a change
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -136,6 +139,8 @@ class Observer:
         self.next_telemetry = 0.0
         self.stop = False
         self.refreshes = 0
+        self.land_state = None               # the autopilot's last landed_state forwarded, and when
+        self.land_state_sent = -math.inf
 
     # ------------------------------------------------------------------ sending
     def statustext(self, text: str, severity: int | None = None) -> None:
@@ -169,6 +174,8 @@ class Observer:
                 if src == self.target:
                     self.last_seen = now
                     self.buffers.add(hot, now)
+                    if frame.msgid == _EXTENDED_SYS_STATE_ID:
+                        self.forward_land_state(hot.landed_state, frame.raw, now)
                 continue
             try:
                 msg = parse_slow(frame.msgid, frame.payload, frame.sysid, frame.compid, frame.seq)
@@ -209,6 +216,13 @@ class Observer:
             if kind == "PARAM_ERROR" and msg.param_id in self.read_tries:
                 self.refused_params[msg.param_id] = "refused: " + _param_error(msg.error)
         if kind in _FORWARD_UP:
+            self.gcs.write(raw)
+
+    def forward_land_state(self, landed_state: int, raw: bytes, now: float) -> None:
+        """The autopilot's EXTENDED_SYS_STATE on to the GCS (it says whether the gains may be applied):
+        on a change and once a second, not at the stream's rate."""
+        if landed_state != self.land_state or now - self.land_state_sent >= LAND_STATE_PERIOD_S:
+            self.land_state, self.land_state_sent = landed_state, now
             self.gcs.write(raw)
 
     def found_autopilot(self, msg, src, now: float) -> None:

@@ -57,6 +57,7 @@ def main(argv=None) -> int:
         print(f"{PROG}: --speed must be > 0, got {args.speed!r}", file=sys.stderr)
         return 2
     from identify.logs import LogError, read_log
+    from observe.arming import logged_arming
     from observe.replay import Replay
     from protocol.dialect import mavlink
     from protocol.links import LinkError, open_link
@@ -67,7 +68,7 @@ def main(argv=None) -> int:
         print(f"{PROG}: {exc}", file=sys.stderr)
         return 2
     try:
-        replay = Replay(samples, args.persona, system_id=args.system)
+        replay = Replay(samples, args.persona, system_id=args.system, armed=logged_arming(args.log, samples))
         conn = open_link(args.to, args.system, 1, input=False)
     except (ValueError, LinkError) as exc:
         print(f"{PROG}: {exc}", file=sys.stderr)
@@ -77,6 +78,9 @@ def main(argv=None) -> int:
           f"{len(replay.params.table)} parameters"
           + (f" (defaults for {', '.join(replay.defaulted)})" if replay.defaulted else "") + f", to {args.to}",
           flush=True)
+    print(f"{PROG}: armed from {replay.armed_source}, landed state from "
+          + ("the log's land detector" if samples.airborne_source == "land_detector" else
+             "the thrust command (the log has no land detector)") + ": " + replay.state_changes(), flush=True)
     fd = _fd(conn)
     start = None                 # wall time of the log's first sample
     index = 0
@@ -87,6 +91,8 @@ def main(argv=None) -> int:
             now = time.monotonic()
             if now >= next_heartbeat:
                 mav.send(replay.heartbeat(index))
+                if start is None or ended:           # not playing: the land state goes on at 1 Hz
+                    _send_together(conn, replay.state_messages(index))
                 next_heartbeat = now + 1.0
             if start is not None and not ended:
                 due = int((now - start) * args.speed * replay.rate_hz) + 1

@@ -154,6 +154,17 @@ def test_landed_is_judged_from_landed_state_else_disarmed_and_unknown_refuses():
     assert ap.landed(0.0) == (True, "disarmed")
 
 
+def test_a_landed_state_no_longer_sent_gives_way_to_the_heartbeat():
+    b = Bench()
+    b.report(in_air=True)                      # armed, EXTENDED_SYS_STATE in air
+    assert b.ap.landed(1.0) == (False, "in air")
+    # the autopilot rebooted (or its stream was not asked for again): only a disarmed HEARTBEAT comes
+    b.now = 5.0
+    b.feed([autopilot_messages(b.enc, in_air=False)[0]], AUTOPILOT)
+    assert b.ap.landed(5.0) == (True, "disarmed")
+    assert b.ap.plan(5.0).ok
+
+
 def test_apply_reads_every_value_back_and_refused_sets_keep_their_reason():
     b = Bench(p_max=0.22)  # the autopilot refuses MC_PITCHRATE_P 0.24
     b.report()

@@ -111,6 +111,79 @@ def test_a_log_through_the_replays_frames_gives_back_its_samples(flight_log, per
     assert np.nanmax(np.abs(live.accel - logged.accel)) < accel_tol
 
 
+@pytest.mark.parametrize("persona, kind", [("px4", "ESC_STATUS"), ("ardupilot", "ESC_TELEMETRY_1_TO_4")])
+def test_rotor_speeds_reach_the_mapping_for_every_rotor(flight_log, persona, kind):
+    logged = read_log(flight_log)
+    _, (stream, heartbeats, pairs) = _through_the_replay(logged, persona)
+    assert kind in stream and ("ESC_TELEMETRY_5_TO_8" in stream) == (persona == "ardupilot")
+    live = samples_from_messages(stream, heartbeats, pairs, params=logged.parameters, n_motors=6, autopilot=persona)
+    assert live.esc_rad_s.shape == (len(logged.t_s), 6)            # rotors 5 and 6 too
+    sent = np.isfinite(live.esc_rad_s).all(axis=1)
+    # at most one per interval asked (50 Hz), each the log's sample of that instant, to the rpm
+    assert 0.8 * 50.0 * logged.t_s[-1] <= sent.sum() <= 50.0 * logged.t_s[-1] + 1
+    assert np.isfinite(logged.esc_rad_s[sent]).all()
+    assert np.max(np.abs(live.esc_rad_s[sent] - logged.esc_rad_s[sent])) <= 2 * math.pi / 60.0
+
+
+def test_a_tlog_of_ardupilots_stream_gives_its_rotor_speeds(flight_log, tmp_path):
+    from identify.logs.tlog import read_tlog
+    from protocol.tlog import TlogWriter
+
+    logged = read_log(flight_log)
+    replay, _ = _through_the_replay(logged, "ardupilot")    # the streams asked for, as the observer asks
+    packer = mavlink.MAVLink(None, 1, 1)
+    path = tmp_path / "ardupilot.tlog"
+    with TlogWriter(path) as tlog:
+        for i in range(replay.n):
+            t_us = 1_700_000_000_000_000 + int(replay.boot_us[i])
+            if i % 250 == 0:
+                tlog.write(replay.heartbeat(i).pack(packer), t_us)
+            for m in replay.messages(i):
+                tlog.write(m.pack(packer), t_us)
+    read = read_tlog(path)
+    assert read.esc_rad_s is not None and read.esc_rad_s.shape == (len(logged.t_s), 6)
+    sent = np.isfinite(read.esc_rad_s).all(axis=1)
+    assert sent.sum() >= 0.8 * 50.0 * logged.t_s[-1]
+    assert np.max(np.abs(read.esc_rad_s[sent] - logged.esc_rad_s[sent])) <= 2 * math.pi / 60.0
+
+
+def test_the_replayed_land_and_arming_state_follow_the_log(flight_log):
+    from dataclasses import replace
+
+    logged = read_log(flight_log)
+    n = len(logged.t_s)
+    landing = logged.airborne.copy()
+    landing[n - 100:] = False                                      # the land detector: down again
+    r = Replay(replace(logged, airborne=landing), "px4")
+
+    def state(i):
+        r.set_interval(MSG_ID["EXTENDED_SYS_STATE"], 4000)
+        ext = [m for m in r.messages(i) if m.get_type() == "EXTENDED_SYS_STATE"][0]
+        hb = r.heartbeat(i)
+        return ext.landed_state, bool(hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED), hb.system_status
+
+    took_off = int(np.argmax(landing))
+    assert state(0) == (mavlink.MAV_LANDED_STATE_ON_GROUND, False, mavlink.MAV_STATE_STANDBY)
+    assert state(took_off) == (mavlink.MAV_LANDED_STATE_IN_AIR, True, mavlink.MAV_STATE_ACTIVE)
+    assert state(n - 1)[0] == mavlink.MAV_LANDED_STATE_ON_GROUND and state(n - 1)[2] == mavlink.MAV_STATE_STANDBY
+    assert state(n - 1)[1]                        # landed, motors still running: armed (no arming state logged)
+    # after the end, the last sample's state, also without the log playing
+    assert r.state_messages(n + 500)[0].landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
+    assert "in the air at" in r.state_changes() and "on the ground at" in r.state_changes()
+    # the log's own arming state wins over the one derived
+    armed = np.zeros(n, bool)
+    armed[10:n - 50] = True
+    logged_arming = Replay(replace(logged, airborne=landing), "px4", armed=armed)
+    assert [bool(logged_arming.heartbeat(i).base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            for i in (5, 10, n - 51, n - 50)] == [False, True, True, False]
+    # a log without a land detector: on the ground where the thrust command is idle
+    derived = replace(logged, airborne=np.ones(n, bool), airborne_source="derived")
+    d = Replay(derived, "ardupilot")
+    idle = np.nan_to_num(logged.thrust) <= 0.05
+    assert idle[0] and not idle.all()
+    assert np.array_equal(d.landed, idle)
+
+
 def test_the_replay_answers_as_the_autopilot_would(flight_log):
     samples = read_log(flight_log)
     px4 = Replay(samples, "px4")
@@ -122,8 +195,11 @@ def test_the_replay_answers_as_the_autopilot_would(flight_log):
     assert px4.steps["HIGHRES_IMU"] == 5
     assert px4.set_interval(MSG_ID["ACTUATOR_CONTROL_TARGET"], 4000) == mavlink.MAV_RESULT_UNSUPPORTED
     assert px4.set_interval(MSG_ID["LOCAL_POSITION_NED"], 4000) == mavlink.MAV_RESULT_DENIED
+    assert px4.set_interval(MSG_ID["ESC_TELEMETRY_1_TO_4"], 20000) == mavlink.MAV_RESULT_UNSUPPORTED
     ap = Replay(samples, "ardupilot")
     assert ap.set_interval(MSG_ID["HIGHRES_IMU"], 4000) == mavlink.MAV_RESULT_UNSUPPORTED
+    assert ap.set_interval(MSG_ID["ESC_STATUS"], 20000) == mavlink.MAV_RESULT_UNSUPPORTED
+    assert ap.set_interval(MSG_ID["ESC_TELEMETRY_1_TO_4"], 20000) == mavlink.MAV_RESULT_ACCEPTED
     assert ap.heartbeat(0).autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
     assert ap.heartbeat(0).type == mavlink.MAV_TYPE_HEXAROTOR
 
