@@ -4,14 +4,18 @@ for the autopilot, and the closed-loop check of its current gains and of the sug
 from __future__ import annotations
 
 import math
+from dataclasses import replace
+
+import numpy as np
 
 from identify.gains import AP_AXIS, PX4_AXIS, PX4_DGYRO_CUTOFF_HZ, PX4_RISE_TIME_S, PX4_YAW_RISE_MIN_S, Pid, Plant, \
     closed_loop_check, design_ardupilot, design_px4
 from identify.logs.mavlink_messages import RotorModel, rotor_model_from_params, samples_from_messages
 from identify.model import AXES
-from identify.pipeline import identify_samples
+from identify.pipeline import _esc_gains, identify_samples      # the motor gains as arc-identify measures them
+from identify.segments import refine_airborne
 
-__all__ = ["current_pid", "identify_and_suggest", "rotor_model"]
+__all__ = ["current_pid", "identify_and_suggest", "motor_gains_from_esc", "rotor_model"]
 
 FLAG_EFFECTIVENESS, FLAG_LAG, FLAG_DAMPING, FLAG_SUGGESTION, FLAG_CURRENT = 1, 2, 4, 8, 16
 
@@ -22,6 +26,21 @@ def rotor_model(airframe, motor_gain: float, params: dict) -> RotorModel | None:
         return RotorModel(tuple(tuple(r) for r in airframe.rotors), airframe.km, expo=1.0, gain=motor_gain,
                           source=f"the airframe file, motor gain {motor_gain:g}")
     return rotor_model_from_params(params)
+
+
+def motor_gains_from_esc(samples, airframe):
+    """Each motor's gain K_i (speed reached per speed commanded) from the stream's ESC speeds, as
+    arc-identify measures it (identify.pipeline), or None: without an airframe file (outputs that
+    are not speeds), without ESC speeds for every rotor, or with too few airborne samples. A motor
+    that the autopilot's mixer gives 1 / K_i of its share (ARC's own, with ESC telemetry) makes
+    thrust (K_i u)^2 of full thrust, not (K u)^2 with the file's common K."""
+    if airframe is None or samples.esc_rad_s is None or samples.motors is None \
+            or samples.esc_rad_s.shape[1] != len(airframe.rotors):
+        return None
+    airborne = refine_airborne(samples.t_s, samples.thrust, samples.accel, samples.airborne) \
+        if np.isfinite(samples.accel).any() else samples.airborne
+    gains = _esc_gains(samples, airframe, airborne)
+    return gains if gains is not None and np.all(np.isfinite(gains)) and np.all(gains > 0.0) else None
 
 
 def current_pid(autopilot: str, axis: str, params: dict) -> Pid | None:
@@ -52,9 +71,19 @@ def identify_and_suggest(snapshot, params: dict, autopilot: str, airframe=None, 
     per-axis report rows."""
     rotors = rotor_model(airframe, motor_gain, params)
     stream, heartbeats, pairs = snapshot
-    samples = samples_from_messages(stream, heartbeats, pairs, params=params, rotor_model=rotors,
-                                    n_motors=len(rotors.rotors) if rotors else None, autopilot=autopilot,
-                                    source="live", where="the autopilot's stream")
+
+    def samples_with(model):
+        return samples_from_messages(stream, heartbeats, pairs, params=params, rotor_model=model,
+                                     n_motors=len(model.rotors) if model else None, autopilot=autopilot,
+                                     source="live", where="the autopilot's stream")
+
+    samples = samples_with(rotors)
+    gains = motor_gains_from_esc(samples, airframe)
+    if gains is not None:
+        rotors = replace(rotors, gain=tuple(float(k) for k in gains),
+                         source="the airframe file, motor gains from the ESC speeds " +
+                                ", ".join(f"{k:.3f}" for k in gains))
+        samples = samples_with(rotors)
     ident = identify_samples(samples, airframe=airframe, motor_gain=motor_gain)
     loop_hz = _loop_rate(autopilot, params)
     design = design_px4 if autopilot == "px4" else design_ardupilot

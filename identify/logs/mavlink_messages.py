@@ -89,15 +89,16 @@ def boot_s(msg) -> float | None:
 class RotorModel:
     """What a motor output means: the rotors' positions and spins (FRD, m), the moment ratio, and the
     thrust curve: thrust / full thrust = (1 - expo) u + expo u^2 of the output u scaled by ``gain``
-    (PX4's THR_MDL_FAC, ArduPilot's MOT_THST_EXPO; an ARC airframe: expo 1, gain its motor gain K)."""
+    (PX4's THR_MDL_FAC, ArduPilot's MOT_THST_EXPO; an ARC airframe: expo 1, gain its motor gain K,
+    one for all rotors or one per rotor, in output order)."""
     rotors: tuple                  # (x, y, z, spin) per rotor, in output order
     km: float
     expo: float = 0.0
-    gain: float = 1.0
+    gain: float | tuple = 1.0
     source: str = ""
 
     def thrust_fraction(self, u: np.ndarray) -> np.ndarray:
-        v = self.gain * np.clip(u, 0.0, 1.0)
+        v = np.asarray(self.gain, dtype=float) * np.clip(u, 0.0, 1.0)
         return (1.0 - self.expo) * v + self.expo * v * v
 
 
