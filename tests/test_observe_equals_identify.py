@@ -18,6 +18,7 @@ motor gains and its logged command is not what its outputs give (roll 3.5 % apar
 from __future__ import annotations
 
 import json
+import math
 import time
 
 import pytest
@@ -91,6 +92,10 @@ def test_final_estimates_equal_arc_identify(recorded, tmp_path, vehicle_name, su
     offline, axes, mass, gains = _observe(
         logs[suffix], persona, vehicle, tmp_path / "result.json",
         lambda: identify_samples(read_log(logs[suffix]), airframe=airframe, motor_gain=gain).result)
+    print(f"\n{vehicle_name} {suffix} as {persona}, observer / arc-identify: " + ", ".join(
+        f"{n} {axes[i].effectiveness:.4g} / {offline['axes'][n]['effectiveness']:.4g} "
+        f"lag {axes[i].time_constant * 1e3:.1f} / {(offline['axes'][n]['lag_s'] or math.nan) * 1e3:.1f} ms"
+        for i, n in enumerate(AXES)) + f", hover {mass.thrust:.4f} / {offline['hover_thrust']['value']:.4f}")
     for i, name in enumerate(AXES):
         want = offline["axes"][name]
         assert want["identified"] and want["lag_identified"], want      # a comparison that means something
