@@ -491,7 +491,7 @@ class OnboardCore(VehicleState, Commanding):
             self._apply_rate_model(learner.evaluate_rates(self.t, self.motor_tau))
         if self.t < learner.next_evaluation:
             return
-        learner.evaluate(self.t, speeds_meas is not None)
+        learner.evaluate(self.t, speeds_meas is not None, rate_model)
         if not self.motor_tau_auto:
             return
         tau = learner.proposal(self.motor_tau)
@@ -500,11 +500,19 @@ class OnboardCore(VehicleState, Commanding):
         calibrating = self.supervisor.calibrating
         # Inside the manoeuvre only a large change is taken, and the manoeuvre starts again: what
         # the law learnt so far was filtered with the wrong actuator model (a T 5x off biases J by
-        # 5-25 %); a small change waits for the manoeuvre's end.
-        restart = (calibrating and abs(tau - self.motor_tau) > RECALIBRATE_CHANGE * self.motor_tau
-                   and self.calibration_restarts < RECALIBRATE_MAX)
-        if calibrating and not restart:
-            return
+        # 5-25 %); a small change waits for the manoeuvre's end.  With the rate model (ARC_EST = 1)
+        # its least-squares data do not depend on the law's T (it refits them at the new one), so
+        # every change is taken at once and only the first large one restarts the manoeuvre (the
+        # axes excited so far may not determine J at the new T); its axes are handed back to
+        # the gradient until the model trusts them at the new T.
+        big = abs(tau - self.motor_tau) > RECALIBRATE_CHANGE * self.motor_tau
+        if rate_model:
+            restart = calibrating and big and self.calibration_restarts < 1
+            self.mrac.set_held((False, False, False))
+        else:
+            restart = calibrating and big and self.calibration_restarts < RECALIBRATE_MAX
+            if calibrating and not restart:
+                return
         self.motor_tau = tau
         self.motor_tau_source = learner.source
         self.mrac.set_actuator_tau(tau)

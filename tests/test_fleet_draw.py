@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from harness.fleet.draw import (GYRO_NOISE_MAX, LAYOUTS, MASS_RANGE, MOTOR_GAIN_RANGE, MOTOR_T_RANGE, Parts,
+                                motor_gains,
                                 _hover_shares, airframe_text, draw_fleet, draw_vehicle, rotor_layout)
 from onboard.airframe import loads_airframe
 from onboard.control.allocation import Allocator
@@ -92,8 +93,13 @@ def test_the_distribution_covers_its_ranges():
     assert MOTOR_T_RANGE[0] <= min(taus) < 0.007 and 0.08 < max(taus) <= MOTOR_T_RANGE[1]
     gains = [d["motor_gain"] for d in draws if d["esc"]]
     assert MOTOR_GAIN_RANGE[0] <= min(gains) < 0.82 and 1.08 < max(gains) <= MOTOR_GAIN_RANGE[1]
-    # without ESC telemetry the common gain is folded into kn (docs/fleet.md)
-    assert all(d["motor_gain"] == 1.0 for d in draws if not d["esc"])
+    # without ESC telemetry the common gain is folded into kn (docs/fleet.md): kn is the motors'
+    # mean thrust constant, the realised gains' mean square is 1, the spread stays
+    for d in draws:
+        if not d["esc"]:
+            gains = motor_gains(d["motor_gain"], d["motor_gain_spread"], d["spread_seed"], d["rotors"])
+            assert sum(k * k for k in gains) / len(gains) == pytest.approx(1.0, abs=1e-12)
+            assert 0.9 < d["motor_gain"] < 1.1
     assert all(0.0 <= d["motor_tau_spread"] <= 0.1 and 0.0 <= d["motor_gain_spread"] <= 0.1 for d in draws)
     noise = [d["gyro_noise"] for d in draws]
     assert min(noise) < 0.001 and 0.019 < max(noise) <= GYRO_NOISE_MAX

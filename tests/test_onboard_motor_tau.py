@@ -126,10 +126,10 @@ def heartbeat_frame(mav):
                                 mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 3, mavlink.MAV_STATE_ACTIVE).pack(mav)
 
 
-def _fly_the_calibration_without_esc(saved=None):
+def _fly_the_calibration_without_esc(saved=None, params=None):
     """The hexa without ESC telemetry through its calibration manoeuvre and 1 s of hover; returns
     the flight and what was seen while calibrating: the law's T changes as (t, T, manoeuvre start)."""
-    f = Flight(HEXA, esc=False, saved=saved)
+    f = Flight(HEXA, esc=False, saved=saved, params=params)
     seen = {"identified_while_calibrating": 0, "changes": []}
     prior = f.core.mrac.actuator_tau
 
@@ -166,8 +166,9 @@ def test_without_esc_a_large_change_inside_the_manoeuvre_is_taken_and_the_manoeu
 
 
 def test_without_esc_a_small_change_waits_for_the_end_of_the_manoeuvre():
-    # GIVEN the same hexa whose saved T (36 ms, 20 % off) is the prior: inside the restart threshold
-    f, seen = _fly_the_calibration_without_esc(saved={"motor_tau": 0.036})
+    # GIVEN the same hexa whose saved T (36 ms, 20 % off) is the prior: inside the restart
+    # threshold, and the law's own gradient (ARC_EST = 0: what it learnt depends on the law's T)
+    f, seen = _fly_the_calibration_without_esc(saved={"motor_tau": 0.036}, params={"ARC_EST": 0})
     core, learner = f.core, f.core.motor_tau_learner
     assert learner.identified and abs(learner.estimate / T_TRUE - 1.0) < 0.3
     # THEN the law's T never changed inside the manoeuvre and it was not restarted
@@ -175,6 +176,22 @@ def test_without_esc_a_small_change_waits_for_the_end_of_the_manoeuvre():
     # AND after it the law uses the learnt T
     assert core.mrac.actuator_tau == pytest.approx(learner.estimate, rel=0.05)
     assert core.motor_tau_source == SOURCE_RATES
+
+
+def test_with_the_rate_model_a_small_change_is_taken_inside_the_manoeuvre_without_restart():
+    # GIVEN the same hexa and saved T with the rate model (ARC_EST = 1, the default): its
+    # least-squares data do not depend on the law's T
+    f, seen = _fly_the_calibration_without_esc(saved={"motor_tau": 0.036})
+    core, learner = f.core, f.core.motor_tau_learner
+    assert learner.identified and abs(learner.estimate / T_TRUE - 1.0) < 0.3
+    # THEN the law took the learnt T inside the manoeuvre, which did not start again
+    assert seen["changes"] and core.calibration_restarts == 0
+    t_switch, tau, started = seen["changes"][0]
+    assert started < t_switch - 1.0 and abs(tau / T_TRUE - 1.0) < 0.3
+    # AND the model, refitting at the new T, holds every axis at the end, J within 2 %
+    assert core.mrac.held == (True, True, True)
+    truth = f.vehicle.config.inertia
+    assert all(abs(core.mrac.estimate[i] / truth[i] - 1.0) < 0.02 for i in range(3)), core.mrac.estimate
 
 
 def test_an_explicit_arc_mot_tau_overrides_the_learnt_one():

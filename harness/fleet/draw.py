@@ -262,15 +262,19 @@ def draw_vehicle(seed: int, index: int) -> DrawnVehicle:
     km = rng.uniform(*KM_PER_RADIUS) * radius
     tau = _log_uniform(rng, *MOTOR_T_RANGE)
     gain = rng.uniform(*MOTOR_GAIN_RANGE)
+    tau_spread = rng.uniform(0.0, SPREAD_MAX)
+    gain_spread = rng.uniform(0.0, SPREAD_MAX)
+    spread_seed = rng.randrange(1 << 30)
     if index % 2:
         # No ESC telemetry (odd indices, below): the thrust kn (K n_cmd)^2 is all an integrator can
         # measure (a thrust stand against the command gives kn K^2), and the IMU sees only K^2/m and
         # K^2/J, so a common gain K is not a property of such a vehicle but of its kn: it is folded
-        # into kn (mean gain 1). The per-motor spread, which no calibration of kn removes, stays.
-        gain = 1.0
-    tau_spread = rng.uniform(0.0, SPREAD_MAX)
-    gain_spread = rng.uniform(0.0, SPREAD_MAX)
-    spread_seed = rng.randrange(1 << 30)
+        # into kn, which is then the motors' mean thrust constant (the realised gains' mean square
+        # is 1: with four motors 5 % apart a plain mean gain of 1 left the mean thrust 3 % off the
+        # airframe's kn, and the inertia and mass 3 % off what the vehicle's dynamics determine).
+        # The per-motor spread, which no calibration of kn removes, stays.
+        unit = motor_gains(1.0, gain_spread, spread_seed, n_rot)
+        gain = 1.0 / math.sqrt(sum(k * k for k in unit) / n_rot)
     gains = motor_gains(gain, gain_spread, spread_seed, n_rot)
     tw = rng.uniform(*THRUST_TO_WEIGHT)
     shares = _hover_shares(rotors, com)

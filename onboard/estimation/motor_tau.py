@@ -57,6 +57,8 @@ class MotorTauLearner:
         self._block_t = None         # s, time of the last ESC sample
         self.esc_samples = 0         # ESC samples learnt from
         self.next_evaluation = 0.0   # s, sample time of the next ``evaluate``
+        self._esc_identified = False  # the last ESC fit identified T
+        self._turn = True            # ESC not identifying T: whose turn (see ``evaluate``)
         # With the rate model on (ARC_EST = 1) its fit at the law's T runs half a period after
         # the T fit: each takes up to about a millisecond here, and two in one control step
         # would delay that step by two.
@@ -117,11 +119,21 @@ class MotorTauLearner:
         self._cmds.append(rotor_cmd)
 
     # --------------------------------------------------------------- results
-    def evaluate(self, t: float, with_esc: bool) -> None:
-        """The active estimator's fit (ESC if ``with_esc``, else rates); at ``next_evaluation``."""
+    def evaluate(self, t: float, with_esc: bool, rates_fed: bool = False) -> None:
+        """The active estimator's fit (ESC if ``with_esc``, else rates); at ``next_evaluation``.
+
+        ``rates_fed``: the rates estimator is fed with ESC telemetry too (the rate model).  Then,
+        while the ESC fit does not identify T (ESC samples too sparse for fast motors: at 32 Hz a
+        10 ms motor settles between two), every other evaluation is the rates fit's: one
+        estimate() per evaluation (each takes up to about a millisecond)."""
         self.next_evaluation = t + ESTIMATE_PERIOD_S
-        if with_esc:
+        use_rates = not with_esc
+        if with_esc and rates_fed and not self._esc_identified:
+            self._turn = not self._turn
+            use_rates = self._turn
+        if not use_rates:
             veh = self.esc.estimate().vehicle
+            self._esc_identified = veh.identified
             source = SOURCE_ESC
         else:
             veh = self.rates.estimate().vehicle
