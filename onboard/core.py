@@ -537,6 +537,7 @@ class OnboardCore(VehicleState, Commanding):
         if mrac.damp_enabled:
             mrac.set_damping_estimate(damping, bias)
         mrac.set_held(held)
+        self.excitation.vouch([axis for axis, *_ in axes])
 
     def _set_rate_model(self) -> None:
         """ARC_EST, ARC_CTRL changed: the rate model on or off; off hands every axis back to the

@@ -96,3 +96,24 @@ def test_rejected_samples_leave_the_state_untouched():
     assert est.update([0.0, 0.0, 0.0], [0.0, math.inf, 0.0]) is False
     assert (list(est._x1), list(est._x2), list(est._u1), [list(r) for r in est._R], est._sub) == state
     assert est.estimate() == before
+
+
+def test_the_fit_at_the_true_time_constant_gives_j_d_b_and_a_small_spread():
+    # GIVEN one axis flown through the doublets, T = 30 ms, some gyro noise
+    est, _ = fly(0.03, 0.003, 0.005)
+    fit, rel, seconds = est.fit_at(0.03)[0]
+    # THEN with T fixed at the truth J, D and b come out of the same least squares
+    assert abs(fit.inertia / J - 1.0) < 0.01
+    assert abs(fit.damping / 0.003 - 1.0) < 0.15 and abs(fit.bias / 0.001 - 1.0) < 0.1
+    assert 0.0 < rel < 0.01 and seconds > 20.0
+    # AND a lag fixed 3x too slow fits worse: a different J, and a larger spread than at the truth
+    slow, rel_slow, _ = est.fit_at(0.09)[0]
+    assert abs(slow.inertia / J - 1.0) > 0.05 and rel_slow > rel
+    # AND the unexcited axes are None (no data) or spread too wide to mean anything
+    assert all(item is None or not item[1] < 0.03 for item in est.fit_at(0.03)[1:])
+
+
+def test_the_spread_of_j_shrinks_with_more_excitation():
+    short, _ = fly(0.03, 0.003, 0.01, seconds=6.0)
+    long, _ = fly(0.03, 0.003, 0.01, seconds=30.0)
+    assert long.fit_at(0.03)[0][1] < 0.7 * short.fit_at(0.03)[0][1]

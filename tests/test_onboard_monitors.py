@@ -494,3 +494,40 @@ def test_converged_needs_a_physical_estimate_and_no_freeze():
     assert run([5.6e-3, 5.6e-3, 20e-3]) == 3            # Jzz > Jxx + Jyy
     assert run([5.6e-3, 5.6e-3, 8.9e-3], j_max=6e-3) == 3  # Jzz above ARC_J_MAX
     assert run([5.6e-3, 5.6e-3, 8.9e-3], suspended=True) == 0
+
+
+def test_the_drift_floor_follows_the_vehicle_size():
+    # the floor is the largest torque authority over 1400 rad/s^2: the Hummingbird keeps the
+    # 1e-3 kg m^2 it had as a constant, a heavier airframe gets a proportionally larger one
+    from tests.inproc import Flight
+    small, large = Flight("hummingbird").core, Flight("hexa").core
+    assert abs(small.drift.abs_floor / 1.0e-3 - 1.0) < 0.05
+    assert large.drift.abs_floor > 1.5 * small.drift.abs_floor
+
+
+def test_a_first_learning_transient_is_not_a_burst_but_the_error_limit_still_is():
+    from onboard.estimation.drift_monitor import DriftMonitor
+    # GIVEN 10 s of good tracking, then yaw excited for the first time with an error of 0.15 rad/s
+    # (the missing feed-forward of an axis not learnt yet) and no converged yaw value
+    mon = DriftMonitor(3)
+    conv = [0.005, 0.005, None]
+    est = [0.005, 0.005, 0.0]
+    for _ in range(2500):
+        assert not mon.update(est, 0.005, 0.005, 0.005, [False, False, False], conv, 0.004)
+    tripped = False
+    for k in range(1000):
+        est[2] += 1e-6   # learning (excited: no drift)
+        tripped = tripped or mon.update(est, 0.005, 0.005, 0.15, [False, False, True], conv, 0.004)
+    # THEN no trip while the axis is learnt for the first time
+    assert not tripped
+    # AND once yaw has a converged value, the same rise is a burst
+    mon2 = DriftMonitor(3)
+    for _ in range(2500):
+        mon2.update(est, 0.005, 0.005, 0.005, [False, False, False], [0.005, 0.005, 0.009], 0.004)
+    assert any(mon2.update(est, 0.005, 0.005, 0.15, [False, False, True], [0.005, 0.005, 0.009], 0.004)
+               for _ in range(1000))
+    # AND an error above the limit trips even while learning
+    mon3 = DriftMonitor(3)
+    for _ in range(2500):
+        mon3.update(est, 0.005, 0.005, 0.005, [False, False, False], conv, 0.004)
+    assert mon3.update(est, 0.005, 0.005, 0.9, [False, False, True], conv, 0.004)

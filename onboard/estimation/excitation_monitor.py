@@ -44,7 +44,9 @@ moment is positive, within ``j_min``..``j_max`` (ARC_J_MIN..ARC_J_MAX) and no la
 the other two (the triangle inequality of a rigid body; checked against the axes whose estimate is
 at least ``j_min``, so an axis not yet learnt does not veto the others).  A non-physical value is
 not converged but does not restart its stretch: a moment learnt under excitation converges once
-the others are learnt, without being excited again.  While ``suspended`` (adaptation frozen by the drift monitor) nothing converges: a frozen
+the others are learnt, without being excited again.  ``vouch`` counts a parameter as excited at the
+next evaluation: its value was set from excited data by another estimator (the least-squares rate
+model, whose value can move after the excitation ended, when it refits at a new motor T).  While ``suspended`` (adaptation frozen by the drift monitor) nothing converges: a frozen
 estimate stays in its band without having learnt anything.
 
 Which signals: the law uses the reference model's rate and acceleration in place of w_des and
@@ -145,8 +147,16 @@ class ExcitationMonitor:
         self._stretch_start = [0.0] * n
         self._t_exc = [None] * n       # first excited time inside the current stretch
         self.converged = [False] * n
+        self._vouched = [False] * n   # set by ``vouch``: the estimate's new value comes from excited data
         self.ever_converged = [False] * n
         self.converged_estimate = [None] * n
+
+    def vouch(self, params) -> None:
+        """The estimate of these parameters was just set from data that were excited (the
+        least-squares rate model learns only under excitation): a stretch counts as excited from
+        the next evaluation, as if the excitation were seen then (the hold and band still apply)."""
+        for c in params:
+            self._vouched[c] = True
 
     def set_bounds(self, j_min: float, j_max: float) -> None:
         """The physical range of a principal moment (kg m^2): ARC_J_MIN..ARC_J_MAX."""
@@ -291,14 +301,16 @@ class ExcitationMonitor:
             if suspended:
                 converged[c] = False
                 continue
+            vouched = self._vouched[c]
+            self._vouched[c] = False
             if abs(v - a) > band * scale or v != v:
                 anchor[c] = v
                 self._stretch_start[c] = now
-                t_exc[c] = now if excited[c] else None
+                t_exc[c] = now if excited[c] or vouched else None
                 converged[c] = False
                 continue
             te = t_exc[c]
-            if te is None and excited[c]:
+            if te is None and (excited[c] or vouched):
                 t_exc[c] = te = now
             # A moment that is not physical yet (typically Jxx before Jyy and Jzz are learnt: the
             # triangle inequality fails) is not converged, but its stretch goes on: once the others
