@@ -134,8 +134,12 @@ def torque_bound_check(core) -> tuple[float, float]:
     else:
         eta2 = eta1 / core.params["ARC_REF_TAU"]
     est = [max(x, 1e-9) if i < 3 else x for i, x in enumerate(core.mrac.estimate)]
+    # ||e(0)|| of eq. 5.46 is the tracking error's state, not one gyro sample's noise: the drift
+    # monitor's 50 ms RMS of ||e|| once it runs (a 3-sigma noise sample alone raised the flag in
+    # steady hovers of small vehicles), the sample before that
+    m1 = core.drift.fast_rms if core.drift.time > 0.0 else math.sqrt(sum(x * x for x in e))
     try:
-        result = core.torque_bound.check(math.sqrt(sum(x * x for x in e)), est, eta1, eta2, core.thrust,
+        result = core.torque_bound.check(m1, est, eta1, eta2, core.thrust,
                                          learnt_box(core.excitation.converged, est, core.torque_bound))
     except (ValueError, ZeroDivisionError, OverflowError):
         return 0.0, 0.0
