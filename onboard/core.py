@@ -149,6 +149,7 @@ class OnboardCore(VehicleState, Commanding):
         self.thrust = 0.0
         self.thrust_applied = 0.0
         self.adapting = False
+        self.adapt_gate = False
         self.airborne = False
         self.saturated = False
         self.yaw_sp = None
@@ -382,6 +383,7 @@ class OnboardCore(VehicleState, Commanding):
         rate_des = self.rate_des
         ctrl_kind = self.ctrl_kind
         gate = armed and thrust > self.thrust_min_adapt and (airborne or self.test_stand)
+        self.adapt_gate = gate and ctrl_kind != 0   # the gate alone (the rate model learns while frozen)
         self.adapting = adapt = gate and ctrl_kind != 0 and not (self.monitor_mode == 2 and self.drift.frozen)
         rate_ctrl = self.rate_ctrl
         if ctrl_kind == 2:
@@ -482,11 +484,14 @@ class OnboardCore(VehicleState, Commanding):
             self.esc_fresh = False
             learner.esc_step(self.t, self.rotor_cmd, speeds_meas if fresh else None)
             if rate_model:
+                # (identification, not adaptation: it learns through a monitor's freeze, which
+                # otherwise starves it of the very data that would let the law out of it)
                 learner.rates.update(self.gyro, self.torque,
-                                     self.adapting and (self.supervisor.calibrating or True in self.excitation.excited))
+                                     self.adapt_gate and (self.supervisor.calibrating or True in self.excitation.excited))
         else:  # (adapting implies armed)
             learner.rates.update(self.gyro, self.torque,
-                                 self.adapting and (self.supervisor.calibrating or True in self.excitation.excited))
+                                 (self.adapt_gate if rate_model else self.adapting)
+                                 and (self.supervisor.calibrating or True in self.excitation.excited))
         if rate_model and self.t >= learner.next_rates_evaluation:
             self._apply_rate_model(learner.evaluate_rates(self.t, self.motor_tau))
         if self.t < learner.next_evaluation:
@@ -567,7 +572,8 @@ class OnboardCore(VehicleState, Commanding):
         if mode == 0:
             return
         excited = self.excitation_hold.excited(self.t, ref.accel_x, ref.accel_y, ref.accel_z, exc.excited)
-        tripped = self.drift.update(ctrl.estimate, rms_x, rms_y, rms_z, excited, exc.converged_estimate, dt)
+        tripped = self.drift.update(ctrl.estimate, rms_x, rms_y, rms_z, excited, exc.converged_estimate, dt,
+                                    self.mrac.held)
         if self.drift.resumed and mode == 2:
             self.statustext(_NOTICE, "ARC: adaptation resumed: new excitation, tracking well")
         if tripped:

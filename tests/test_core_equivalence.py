@@ -71,9 +71,9 @@ def test_the_drift_monitor_sees_the_rms_error_of_each_period():
     seen = []
     update = core.drift.update
 
-    def spy(estimate, ex, ey, ez, excited, converged, dt):
+    def spy(estimate, ex, ey, ez, excited, converged, dt, held=None):
         seen.append((ex, ey, ez, dt))
-        return update(estimate, ex, ey, ez, excited, converged, dt)
+        return update(estimate, ex, ey, ez, excited, converged, dt, held)
     core.drift.update = spy
     errors = []
     for _ in range(400):

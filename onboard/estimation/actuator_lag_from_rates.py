@@ -58,7 +58,9 @@ Identification.  var(f) = 2 s^2 / V''(f), std(T) = (T_k+1 - T_k) std(f); s^2 = V
 bank's rate are correlated by F: the variance is multiplied by N_raw / N_eff, N_eff = lam / 4
 independent samples per second of learning (twice F's one-sided noise bandwidth lam / 8).
 ``identified`` needs ``min_time`` seconds of learning, the minimum inside the grid, J > 0 and
-rel_std <= ``max_rel_std``; otherwise the last identified T (initially ``prior``) is reported.
+rel_std <= ``max_rel_std`` or its standard deviation at most ``max_abs_std`` seconds (fast motors: 5 ms
+known to 0.7 ms is a 14 % spread, but the law's actuator model needs no better, and the 50 ms prior
+kept instead left J 19 % low); otherwise the last identified T (initially ``prior``) is reported.
 Learning (accumulating and forgetting) happens only while ``learn`` is True (the calibration
 manoeuvre, or an excitation monitor's verdict): a hover does not forget the manoeuvre.
 
@@ -123,6 +125,7 @@ class ActuatorLagFromRates:
         forgetting_time: float = 60.0,
         prior: float = 0.05,
         max_rel_std: float = 0.1,
+        max_abs_std: float = 0.002,
         min_time: float = 5.0,
         gyroscopic: bool = True,
         ridge: float = 1e-9,
@@ -145,6 +148,7 @@ class ActuatorLagFromRates:
         self.forgetting_time = float(forgetting_time)
         self.prior = float(prior)
         self.max_rel_std = float(max_rel_std)
+        self.max_abs_std = float(max_abs_std)
         self.min_time = float(min_time)
         self.gyroscopic = bool(gyroscopic)
         self.ridge = float(ridge)
@@ -416,7 +420,7 @@ class ActuatorLagFromRates:
         if j == len(self.candidates) - 1:
             return LagEstimate(held, math.inf, False, f"T at or above the largest candidate {self.candidates[-1]:.4g} s", t_fit)
         rel = slope * math.sqrt(2.0 * var_scale / curv) / t_fit if curv > 0.0 else math.inf
-        if not rel <= self.max_rel_std:
+        if not (rel <= self.max_rel_std or rel * t_fit <= self.max_abs_std):
             return LagEstimate(held, rel, False, f"data does not determine T (rel. std {rel:.2f}): too little excitation", t_fit)
         return LagEstimate(t_fit, rel, True, "", t_fit)
 

@@ -142,9 +142,12 @@ class DriftMonitor:
     def slow_rms(self) -> float:
         return _sqrt(self._slow / self._w_slow) if self._w_slow > 0.0 else 0.0
 
-    def update(self, estimate, ex, ey, ez, excited, converged_estimate, dt) -> bool:
+    def update(self, estimate, ex, ey, ez, excited, converged_estimate, dt, held=None) -> bool:
         """One step after the control law: the current estimate and tracking error (rad/s), the
-        excitation flags and last converged values (``ExcitationMonitor``), the step dt (s)."""
+        excitation flags and last converged values (``ExcitationMonitor``), the step dt (s).
+        ``held``: principal moments another estimator sets (the least-squares rate model, which
+        learns only from excited data but refits an axis while another is excited): no drift
+        check on them, their value is the one to hold."""
         if not dt > 0.0:
             return False
         if dt != self._dt:
@@ -181,6 +184,7 @@ class DriftMonitor:
         if armed and self.time >= self._next_snapshot:
             self._snapshots.append((mid, list(estimate[:n])))
             self._next_snapshot = self.time + self.snapshot_s
+        held_by = held
         held = self._held
         if held is None:
             held = self._held = list(estimate[:n])
@@ -193,7 +197,7 @@ class DriftMonitor:
         diag_scale = max(abs(held[0]), abs(held[1]), abs(held[2]), self.abs_floor)
         for c in range(n):
             v = estimate[c]
-            if excited[c]:
+            if excited[c] or (held_by is not None and c < 3 and held_by[c]):
                 held[c] = v
                 continue
             scale = abs(held[c]) if c < 3 else diag_scale

@@ -32,6 +32,11 @@ class AutoPilot:
             self._hover_since = t
         elif stage == 2 and t - self._hover_since >= 1.0:
             sup.start_calibration(t, _duration(core.manoeuvre))
+            # as the GCS's calibrate command does: a new manoeuvre is new excitation, a monitor
+            # trip before it (the take-off transient) must not keep the adaptation frozen
+            # through it (a steady error from an unlearnt torque bias kept the automatic release,
+            # which waits for good tracking, from ever coming)
+            core.drift.release()
             core.statustext(Severity.INFO, "ARC: calibration manoeuvre started")
             self.stage = 3
 

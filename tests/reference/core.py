@@ -176,6 +176,7 @@ class ReferenceCore(OnboardCore):
         ctrl_kind = int(self.params["ARC_CTRL"])
         monitor = int(self.params["ARC_MON"])
         gate = armed and thrust > self.params["ARC_THR_MIN"] and (self.airborne or self.test_stand)
+        self.adapt_gate = gate and ctrl_kind != 0
         self.adapting = adapt = gate and ctrl_kind != 0 and not (monitor == 2 and self.drift.frozen)
         speeds_meas = self.rotor_meas if (self.rotor_meas is not None and t - self.rotor_meas_t < 0.05) else None
         if ctrl_kind == 2:
@@ -260,7 +261,7 @@ class ReferenceCore(OnboardCore):
             anyaxis = axes[0] or axes[1] or axes[2]
             excited = [excited[c] or (axes[c] if c < 3 else anyaxis) for c in range(len(excited))]
         e = ctrl.error
-        if self.drift.update(ctrl.estimate, e[0], e[1], e[2], excited, exc.converged_estimate, dt):
+        if self.drift.update(ctrl.estimate, e[0], e[1], e[2], excited, exc.converged_estimate, dt, self.mrac.held):
             self.monitor_trips += 1
             self.monitor_trip_t = self.t
             self.monitor_trip_error = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
