@@ -30,6 +30,14 @@ class Scenario:
     thesis: str = ""                # what the thesis reports for the same case
 
 
+
+def vehicle_options(scenario: Scenario) -> dict:
+    """The simulator's options of a scenario, as ``sim.vehicle.Vehicle`` keywords (None: the vehicle
+    file's value).  ``harness.scenarios.run.sim_command`` turns them into arc-sim's flags."""
+    return {"rotational_only": scenario.test_stand, "motor_dynamics": scenario.motor_dynamics,
+            "gyro_noise": scenario.gyro_noise, "gyro_quantization": scenario.gyro_quantization,
+            "accel_noise": scenario.accel_noise}
+
 # The thesis's law and gains for cases I-III: K = 1, Gamma = 1 (fig. 5.3, 5.6, 5.8), the plain
 # gradient law eq. 5.20 (ARC_NORM = 0: these cases reproduce the thesis, not the normalised default;
 # on the test stand there is no attitude loop and Gamma = 1 is well inside the limit).  The bursting

@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from sim.vehicle_file import resolve_vehicle
-from harness.scenarios.definitions import SCENARIOS, Scenario, inertia_summary, mass_summary
+from harness.scenarios.definitions import SCENARIOS, Scenario, inertia_summary, mass_summary, vehicle_options
 from sim.vehicle_file import load_vehicle
 
 
@@ -68,16 +68,14 @@ def sim_command(scenario: Scenario, vehicle_path: str, port: int, truth_log: str
     cmd = [sys.executable, "-m", "sim.cli", "--vehicle", str(vehicle_path), "--link", f"tcpin:127.0.0.1:{port}",
            "--rate", str(scenario.rate_hz), "--duration", str(scenario.duration), "--seed", str(seed),
            "--truth-log", truth_log]
-    if scenario.test_stand:
+    options = vehicle_options(scenario)
+    if options["rotational_only"]:
         cmd.append("--test-stand")
-    if not scenario.motor_dynamics:
+    if not options["motor_dynamics"]:
         cmd.append("--no-motor-dynamics")
-    if scenario.gyro_noise is not None:
-        cmd += ["--gyro-noise", str(scenario.gyro_noise)]
-    if scenario.gyro_quantization is not None:
-        cmd += ["--gyro-quantization", str(scenario.gyro_quantization)]
-    if scenario.accel_noise is not None:
-        cmd += ["--accel-noise", str(scenario.accel_noise)]
+    for name in ("gyro_noise", "gyro_quantization", "accel_noise"):
+        if options[name] is not None:
+            cmd += ["--" + name.replace("_", "-"), str(options[name])]
     return cmd
 
 
@@ -157,11 +155,7 @@ def run_scenario(name: str, vehicle: str | None = None, params: dict | None = No
 def _run_one(name, vehicle, params, seed, duration, wall_timeout, keep_dir, same_core=True) -> dict:
     from protocol.links import open_link
 
-    base = SCENARIOS[name]
-    scenario = Scenario(**{**base.__dict__, **({"duration": duration} if duration else {})})
-    vehicle_path = resolve_vehicle(vehicle or scenario.vehicle)
-    config = load_vehicle(vehicle_path)
-    all_params = {**scenario.params, **(params or {})}
+    scenario, vehicle_path, config, all_params = scenario_setup(name, vehicle, params, duration)
 
     workdir = keep_dir or tempfile.mkdtemp(prefix=f"arc-{name}-")
     Path(workdir).mkdir(parents=True, exist_ok=True)
@@ -215,14 +209,34 @@ def _run_one(name, vehicle, params, seed, duration, wall_timeout, keep_dir, same
         raise RuntimeError(f"simulator exited with code {sim.returncode}; see {workdir}/sim.log")
 
     truth_rows = [json.loads(line) for line in open(truth_log)] if os.path.exists(truth_log) else []
+    summary = summarise(name, scenario, config, all_params, telemetry, truth_rows, wall_time_s=wall,
+                        transport="mavlink-tcp")
+    summary["workdir"] = workdir
+    return summary
+
+
+def scenario_setup(name: str, vehicle: str | None = None, params: dict | None = None,
+                   duration: float | None = None):
+    """(scenario with ``duration`` applied, vehicle file path, its VehicleConfig, the onboard's
+    parameters: the scenario's, then ``params``)."""
+    base = SCENARIOS[name]
+    scenario = Scenario(**{**base.__dict__, **({"duration": duration} if duration else {})})
+    vehicle_path = resolve_vehicle(vehicle or scenario.vehicle)
+    return scenario, vehicle_path, load_vehicle(vehicle_path), {**scenario.params, **(params or {})}
+
+
+def summarise(name: str, scenario: Scenario, config, all_params: dict, telemetry: Telemetry, truth_rows: list,
+              *, wall_time_s: float, transport: str) -> dict:
+    """The scenario's summary (the --json object) from what a ground station recorded and the
+    simulator's truth rows (pure: no processes, no files)."""
     truth = _truth_inertia(config, int(all_params.get("ARC_PARAMS", 3)))
     summary = {
         "scenario": name,
         "description": scenario.description,
         "vehicle": config.name,
         "sim_time_s": truth_rows[-1]["t"] if truth_rows else 0.0,
-        "wall_time_s": wall,
-        "transport": "mavlink-tcp",
+        "wall_time_s": wall_time_s,
+        "transport": transport,
         "rate_hz": scenario.rate_hz,
         "params": all_params,
     }
@@ -245,7 +259,6 @@ def _run_one(name, vehicle, params, seed, duration, wall_timeout, keep_dir, same
     summary.update(motor_tau_summary(telemetry.actuator, config, scenario.motor_dynamics))
     summary["telemetry_messages"] = telemetry.messages
     summary["statustext"] = telemetry.statustext[-20:]
-    summary["workdir"] = workdir
     summary["_telemetry"] = telemetry
     summary["_truth_rows"] = truth_rows
     return summary
