@@ -2,8 +2,9 @@
 
 The coupling carries what the MAVLink vehicle link carries (HIL_SENSOR fields, HIL_STATE_QUATERNION
 attitude/altitude/climb rate at 250 Hz, ESC_STATUS rotor speeds in whole RPM at 250 Hz) with the
-same quantisation, so a behaviour seen here is the behaviour over the link (tests/test_closed_loop.py
-checks the two agree on the scenario figures)."""
+same quantisation, so a behaviour seen here is the behaviour over the link (tests/test_robust_scenarios.py
+checks the two agree on the figures of a scenario).  ``fly_scenario`` flies a scenario of
+harness.scenarios.definitions this way and returns the summary the two-process runner would."""
 
 import math
 from types import SimpleNamespace
@@ -61,3 +62,55 @@ class Flight:
         handler = CoreCommands(self.core).handlers()[command]
         full = tuple(params) + (0.0,) * (7 - len(params))
         return handler(full, SimpleNamespace(get_srcSystem=lambda: 255, get_srcComponent=lambda: 190))
+
+
+def fly_scenario(name, *, params=None, seed=0, duration=None, vehicle=None):
+    """Scenario ``name`` of harness.scenarios.definitions flown in this process; returns its summary as
+    ``harness.scenarios.run.run_scenario`` does (``transport`` "in-process").
+
+    The same vehicle file, simulator options (``vehicle_options``) and onboard parameters as the runner
+    puts on the two processes' command lines, stored as the onboard's parameter server stores them
+    (float32 / int); the telemetry is what the onboard would stream to a ground station (its stream
+    scheduler and encoder in vehicle time, each message packed and decoded again as the ground station
+    decodes it) and the truth rows are the simulator's (50 Hz, the state each sample was sent with)."""
+    import tempfile
+    import time
+
+    from harness.scenarios.definitions import vehicle_options
+    from harness.scenarios.run import Telemetry, scenario_setup, summarise, with_payload
+    from onboard.node import telemetry as streams
+    from protocol.dialect import mavlink
+    from protocol.param_server import ParamServer
+    from protocol.telemetry import TelemetryScheduler
+
+    scenario, vehicle_path, config, all_params = scenario_setup(name, vehicle, params, duration)
+    if scenario.rate_hz != 1000.0:
+        raise ValueError(f"scenario {name}: the in-process flight steps at 1 kHz, not {scenario.rate_hz} Hz")
+    values = ParamServer(PARAMS, {k: float(v) for k, v in all_params.items()}).values
+    options = vehicle_options(scenario)
+    del options["rotational_only"]  # Flight's test_stand
+    with tempfile.TemporaryDirectory(prefix=f"arc-inproc-{name}-") as workdir:
+        path = with_payload(vehicle_path, config, scenario, workdir) if scenario.payload else vehicle_path
+        flight = Flight(str(path), params=values, test_stand=scenario.test_stand, seed=seed, **options)
+    core, v = flight.core, flight.vehicle
+    schedule = TelemetryScheduler(streams.STREAMS_FAST, None)
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    recorded = Telemetry()
+    truth_rows = []
+    started = time.monotonic()
+    for step in range(int(round(scenario.duration / flight.dt))):
+        if step % 20 == 0:
+            b = v.body
+            truth_rows.append({"t": v.time_us * 1e-6, "pos": [b.px, b.py, b.pz], "q": [b.qw, b.qx, b.qy, b.qz],
+                               "mass": b.mass})
+        flight.step()
+        while core.outbox:
+            text = core.outbox.pop(0)[1].encode("utf-8", "replace")
+            for first in range(0, len(text), 50):   # STATUSTEXT chunks, as the onboard sends them
+                recorded.statustext.append(text[first:first + 50].decode("utf-8", "replace"))
+        for stream in schedule.due(core.t):
+            for msg in streams.messages(core, stream, mav, core.t):
+                recorded.add(mav.decode(bytearray(msg.pack(mav))))
+    return summarise(name, scenario, config, all_params, recorded, truth_rows,
+                     wall_time_s=time.monotonic() - started, transport="in-process")
+
