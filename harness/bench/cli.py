@@ -30,8 +30,9 @@ Keys of the JSON object (times in microseconds, medians and 99th percentiles):
   observer_cpu_pct           arc-onboard --observe's CPU (its process and its identification worker), % of one
                              core, beside arc-replay playing a 250 Hz PX4 stream in real time (30 s; --quick:
                              10 s), harness.bench.observe; observe_detail splits receive and identification
-  soak                       with --soak S: RSS after the first simulated minute and at the end of an
-                             S-second lockstep run (both processes), growth, pass (< 5 MB)
+  soak                       with --soak S: RSS and allocated memory blocks (harness.bench.memprobe) after
+                             the first simulated minute and at the end of an S-second lockstep run (both
+                             processes), growth, pass (< 5 MB and < 0.1 block per step)
 
 A benchmark, not a test: it asserts nothing.  The test suite runs ``--quick --json`` and checks
 that every key is there.  Figures on a shared machine vary with its load: the load average is
@@ -219,7 +220,8 @@ def run(quick: bool = False, repeat: int = 3, only=None, soak: float | None = No
         from harness.bench.lockstep import run_lockstep, soak_figures
 
         bar = _progress_bar(soak) if progress else None
-        result = run_lockstep("case3", duration=soak, rss_period=1.0, progress=bar, same_core=True)
+        result = run_lockstep("case3", duration=soak, rss_period=1.0, progress=bar, same_core=True,
+                              memory_probe=True)
         if bar is not None:
             bar.close()
         out["soak"] = soak_figures(result)

@@ -9,7 +9,10 @@ this process listens on the GCS link like a ground station.  What it measures:
   vehicle time over wall time between 20 % and 95 % of the run leaves process start-up and
   shutdown out (``rtf``), while ``rtf_end_to_end`` counts everything from launch to exit;
 * the resident memory of both processes (psutil), sampled every ``rss_period`` wall seconds,
-  reported by vehicle time, so that a soak can compare the first minute with the end.
+  reported by vehicle time, so that a soak can compare the first minute with the end;
+* with ``memory_probe``, each process's allocated memory blocks too (``harness.bench.memprobe``
+  runs it and samples ``sys.getallocatedblocks()`` from a thread): a leak of Python objects counts
+  there at once, where the RSS hides it until the free memory the process already holds is used up.
 
 ``same_core=True`` pins both processes to one CPU (the least busy one): see ``harness.affinity``.
 """
@@ -28,6 +31,7 @@ import sys
 import tempfile
 import time
 
+from harness.bench import memprobe
 from protocol import hil_codec
 from harness.affinity import least_busy_cpu, pin_processes
 from sim.vehicle_file import resolve_vehicle
@@ -81,11 +85,13 @@ def _slope(points):
 
 def run_lockstep(scenario: str = "case3", *, rate_hz: float | None = None, duration: float = 20.0, seed: int = 0,
                  rss_period: float = 0.5, wall_timeout: float | None = None, keep_dir: str | None = None,
-                 progress=None, same_core: bool = False) -> dict:
+                 progress=None, same_core: bool = False, memory_probe: bool = False) -> dict:
     """Run ``scenario`` (default the thesis's case3 setup) for ``duration`` simulated seconds; see the module docstring.
 
     Returns rtf, rtf_end_to_end, sim_time_s, wall_time_s, rate_hz, onboard_rss_mb / sim_rss_mb
-    (largest sampled), rss (list of (vehicle time s, sim MB, onboard MB)), exit codes.
+    (largest sampled), rss (list of (vehicle time s, sim MB, onboard MB)), exit codes; with
+    ``memory_probe``, blocks: {"sim": [(vehicle time s, allocated blocks), ...], "onboard": [...]},
+    sampled every ``rss_period`` s.
     """
     base = SCENARIOS[scenario]
     sc = dataclasses.replace(base, duration=float(duration), rate_hz=float(rate_hz or base.rate_hz))
@@ -107,10 +113,16 @@ def run_lockstep(scenario: str = "case3", *, rate_hz: float | None = None, durat
     rss = []               # (vehicle s, sim MB, onboard MB)
     cpu = []               # (wall s, vehicle s, sim CPU s, onboard CPU s)
     started = time.monotonic()
-    sim = subprocess.Popen(sim_command(sc, vehicle_path, port, truth_log, seed), stdout=logs["sim"],
-                           stderr=subprocess.STDOUT, env=env)
-    onboard = subprocess.Popen(onboard_command(sc, vehicle_path, port, gcs_port, state_dir, dict(sc.params)),
-                               stdout=logs["onboard"], stderr=subprocess.STDOUT, env=env)
+    commands = {"sim": sim_command(sc, vehicle_path, port, truth_log, seed),
+                "onboard": onboard_command(sc, vehicle_path, port, gcs_port, state_dir, dict(sc.params))}
+    probes = {}
+    if memory_probe:
+        for name, cmd in commands.items():
+            assert cmd[:2] == [sys.executable, "-m"], cmd
+            probes[name] = os.path.join(workdir, f"{name}.memory")
+            commands[name] = memprobe.command(probes[name], rss_period, cmd[2], cmd[3:])
+    sim = subprocess.Popen(commands["sim"], stdout=logs["sim"], stderr=subprocess.STDOUT, env=env)
+    onboard = subprocess.Popen(commands["onboard"], stdout=logs["onboard"], stderr=subprocess.STDOUT, env=env)
     core = least_busy_cpu() if same_core else None
     pinned = pin_processes((sim.pid, onboard.pid), core)
     next_rss = started
@@ -185,9 +197,24 @@ def run_lockstep(scenario: str = "case3", *, rate_hz: float | None = None, durat
         "rss": rss,
         "workdir": workdir if keep_dir else None,
     }
+    if probes:
+        result["blocks"] = {name: _on_vehicle_time(memprobe.read_samples(path), points)
+                            for name, path in probes.items()}
     if not keep_dir:
         shutil.rmtree(workdir, ignore_errors=True)
     return result
+
+
+def _on_vehicle_time(samples, points):
+    """A probe's (monotonic s, blocks, RSS) samples as (vehicle time s, blocks): the vehicle time is that
+    of the last ATTITUDE that had arrived by then (0 before the first)."""
+    out, k, vehicle_t = [], 0, 0.0
+    for wall, blocks, _rss in samples:
+        while k < len(points) and points[k][0] <= wall:
+            vehicle_t = points[k][1]
+            k += 1
+        out.append((vehicle_t, blocks))
+    return out
 
 
 def _median(values):
@@ -195,22 +222,48 @@ def _median(values):
     return values[len(values) // 2] if values else None
 
 
+RSS_GROWTH_MAX_MB = 5.0      # a soak fails beyond this RSS growth of either process ...
+BLOCKS_PER_STEP_MAX = 0.1    # ... or this many allocated blocks more per step: one object kept every ten steps
+
+
 def soak_figures(run: dict, first_minute: float = 60.0) -> dict:
-    """RSS after the first simulated minute and at the end, per process, and the growth between them (MB)."""
+    """RSS after the first simulated minute and at the end, per process, and the growth between them
+    (MB); with the memory probe's samples (``run["blocks"]``), the allocated blocks likewise.
+
+    Passes while each process's RSS grew less than RSS_GROWTH_MAX_MB and its blocks less than
+    BLOCKS_PER_STEP_MAX per step between the two samples: a leak of one object per step adds a
+    block per step, while the RSS first absorbs several MB of it into free memory already resident.
+    """
     rows = [r for r in run["rss"] if r[1] is not None and r[2] is not None]
     after = next((r for r in rows if r[0] >= first_minute), None)
     end = rows[-1] if rows else None
     if after is None or end is None:
         return {"error": "run too short for a soak (no sample after the first minute)"}
     growth = {"sim": end[1] - after[1], "onboard": end[2] - after[2]}
-    return {
+    out = {
         "sim_seconds": run["sim_time_s"],
         "wall_seconds": run["wall_time_s"],
         "rss_after_first_minute_mb": {"sim": after[1], "onboard": after[2], "at_sim_s": after[0]},
         "rss_end_mb": {"sim": end[1], "onboard": end[2], "at_sim_s": end[0]},
         "growth_mb": growth,
-        "pass": all(abs(g) < 5.0 for g in growth.values()),
+        "pass": all(abs(g) < RSS_GROWTH_MAX_MB for g in growth.values()),
     }
+    if "blocks" in run:
+        rate = run.get("rate_hz", 1000.0)
+        per_step, blocks_after, blocks_end = {}, {}, {}
+        for name, samples in run["blocks"].items():
+            first = next((b for b in samples if b[0] >= first_minute), None)
+            last = samples[-1] if samples else None
+            if first is None or last is None or not last[0] > first[0]:
+                return {**out, "error": f"run too short for a soak: no {name} memory samples after the first minute",
+                        "pass": False}
+            blocks_after[name], blocks_end[name] = first, last
+            per_step[name] = (last[1] - first[1]) / ((last[0] - first[0]) * rate)
+        out["blocks_after_first_minute"] = blocks_after
+        out["blocks_end"] = blocks_end
+        out["blocks_per_step"] = per_step
+        out["pass"] = out["pass"] and all(g < BLOCKS_PER_STEP_MAX for g in per_step.values())
+    return out
 
 
 if __name__ == "__main__":  # a quick look: python -m harness.bench.lockstep [SCENARIO] [RATE] [DURATION]
