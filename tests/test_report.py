@@ -130,13 +130,28 @@ def synthetic_result(name, tel, **extra):
     return r
 
 
-@pytest.fixture
-def every_scenario(monkeypatch):
-    """Every scenario the catalogue names exists (the ones still being built as placeholders)."""
+def _add_placeholders(monkeypatch):
     for spec in C.CATALOGUE:
         for name in spec.scenarios:
             if name not in SCENARIOS:
                 monkeypatch.setitem(SCENARIOS, name, Scenario(name, "placeholder for the report's tests"))
+
+
+@pytest.fixture
+def every_scenario(monkeypatch):
+    """Every scenario the catalogue names exists (the ones still being built as placeholders)."""
+    _add_placeholders(monkeypatch)
+
+
+@pytest.fixture(scope="module")
+def catalogue_report(tmp_path_factory):
+    """(results, report): the whole catalogue drawn and tabulated once from the synthetic results,
+    for the tests that only read it."""
+    with pytest.MonkeyPatch.context() as monkeypatch:
+        _add_placeholders(monkeypatch)
+        results = synthetic_results()
+        out = tmp_path_factory.mktemp("catalogue")
+        yield results, build_report(ALL_FIGURES, out=out, results=results, log=lambda *_: None)
 
 
 def synthetic_results():
@@ -174,9 +189,8 @@ def synthetic_results():
 
 # ---- fast: the whole catalogue from synthetic results ----------------------------------------------
 
-def test_every_catalogue_figure_is_drawn_and_every_row_filled_from_results(tmp_path, every_scenario):
-    results = synthetic_results()
-    report = build_report(ALL_FIGURES, out=tmp_path, results=results, log=lambda *_: None)
+def test_every_catalogue_figure_is_drawn_and_every_row_filled_from_results(catalogue_report):
+    _results, report = catalogue_report
     assert not report.failed, report.failed
     drawn = {p.name for p, _ in report.figures}
     assert drawn == {f"{spec.slug}.png" for spec in C.CATALOGUE}
@@ -189,12 +203,11 @@ def test_every_catalogue_figure_is_drawn_and_every_row_filled_from_results(tmp_p
         assert not row["ours"].startswith(("could not evaluate", "not in the scenario JSON", C.NOT_AVAILABLE)), row
 
 
-def test_table_numbers_are_the_results_json_numbers(tmp_path, every_scenario):
-    results = synthetic_results()
-    report = build_report(ALL_FIGURES, out=tmp_path, results=results, log=lambda *_: None)
+def test_table_numbers_are_the_results_json_numbers(catalogue_report):
+    results, report = catalogue_report
     rows = table_rows(report.summary_path.read_text())
     by = {(r["figure"], r["quantity"]): r for r in rows}
-    saved = {key: json.loads((tmp_path / "runs" / f"{key}.json").read_text()) for key in results}
+    saved = {key: json.loads((report.out / "runs" / f"{key}.json").read_text()) for key in results}
     ratio = by[("5.12", "tracking error, composite over MRAC (worst axis)")]["ours"]
     assert agrees(numbers_after(ratio, "tracking_rms_ratio")[0], saved["composite"]["tracking_rms_ratio"])
     payload = by[("7.3", "mass re-converged within 1 % of the new mass after each event")]["ours"]
@@ -207,7 +220,7 @@ def test_a_transient_past_1_rad_s_that_does_not_diverge_is_no_burst(tmp_path, ev
     # the error passes 1 rad/s (a learning transient) but the scenario did not diverge: not a burst
     results = synthetic_results()
     results["bursting-mod0"]["diverged"] = False
-    report = build_report(ALL_FIGURES, out=tmp_path, results=results, log=lambda *_: None)
+    report = build_report(["5.9"], out=tmp_path, results=results, log=lambda *_: None)
     by = {(r["figure"], r["quantity"]): r for r in table_rows(report.summary_path.read_text())}
     row = by[("5.9", "bursting without a modification")]
     assert row["verdict"] == "n/a, failure case: not reproduced"
