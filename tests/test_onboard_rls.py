@@ -154,14 +154,21 @@ def test_scalar_bad_samples_are_rejected_without_state_change(phi, y):
 
 
 def test_covariance_stays_bounded_without_excitation():
-    # GIVEN forgetting and a zero regressor for a million steps (P would grow as lambda^-k)
+    # GIVEN forgetting and a zero regressor for 100 000 steps: P would grow as lambda^-k, past the
+    # largest float (1.8e308) after 70 600 steps; it reaches p_max after 688
     scalar = ScalarRLS(1.0, 1.0, 1e-3, forgetting=0.99, p_max=1e3)
-    for _ in range(1_000_000):
+    for _ in range(100_000):
         scalar.update(0.0, 0.0)
     assert scalar.P == 1e3 and scalar.theta == 1.0
     vector = RecursiveLeastSquares(2, [0.0, 0.0], [[1.0, 0.3], [0.3, 2.0]], 1e-3, forgetting=0.99, p_max=1e3)
-    for _ in range(1_000_000):
+    for _ in range(100_000):
         vector.update((0.0, 0.0), 0.0)
+    # THEN the state is a fixed point of the update: one more step leaves it exactly as it is, so
+    # it stays so for every later step
+    before = (scalar.theta, scalar.P, list(vector.theta), [list(row) for row in vector.P])
+    scalar.update(0.0, 0.0)
+    vector.update((0.0, 0.0), 0.0)
+    assert (scalar.theta, scalar.P, list(vector.theta), [list(row) for row in vector.P]) == before
     P = np.array(vector.P)
     assert np.max(np.diag(P)) == pytest.approx(1e3)
     assert np.all(np.linalg.eigvalsh(P) > 0.0) and np.allclose(P, P.T)
