@@ -1,10 +1,11 @@
 """A simulator and an onboard core coupled in one process, for fast tests of the control cycle.
 
-The coupling carries what the MAVLink vehicle link carries (HIL_SENSOR fields, HIL_STATE_QUATERNION
-attitude/altitude/climb rate at 250 Hz, ESC_STATUS rotor speeds in whole RPM at 250 Hz) with the
-same quantisation, so a behaviour seen here is the behaviour over the link (tests/test_robust_scenarios.py
-checks the two agree on the figures of a scenario).  ``fly_scenario`` flies a scenario of
-harness.scenarios.definitions this way and returns the summary the two-process runner would."""
+``Flight`` couples them through what the MAVLink vehicle link carries (HIL_SENSOR fields,
+HIL_STATE_QUATERNION attitude/altitude/climb rate at 250 Hz, ESC_STATUS rotor speeds in whole RPM
+at 250 Hz) with the same quantisation, so a behaviour seen here is the behaviour over the link.
+``fly_scenario`` flies a scenario of harness.scenarios.definitions through the link's frames
+themselves and returns the summary the two-process runner would: the same figures, to the last bit
+(tests/test_robust_scenarios.py checks it)."""
 
 import math
 from types import SimpleNamespace
@@ -68,42 +69,64 @@ def fly_scenario(name, *, params=None, seed=0, duration=None, vehicle=None):
     """Scenario ``name`` of harness.scenarios.definitions flown in this process; returns its summary as
     ``harness.scenarios.run.run_scenario`` does (``transport`` "in-process").
 
-    The same vehicle file, simulator options (``vehicle_options``) and onboard parameters as the runner
-    puts on the two processes' command lines, stored as the onboard's parameter server stores them
-    (float32 / int); the telemetry is what the onboard would stream to a ground station (its stream
-    scheduler and encoder in vehicle time, each message packed and decoded again as the ground station
-    decodes it) and the truth rows are the simulator's (50 Hz, the state each sample was sent with)."""
+    The two programs are coupled through the frames the vehicle link carries, without the socket:
+    the simulator server's own frames (HIL_SENSOR, HIL_STATE_QUATERNION, ESC_STATUS, BATTERY_STATUS,
+    in its order and with its noise draws) decoded as the onboard decodes them, and the onboard's
+    HIL_ACTUATOR_CONTROLS handed to the server as off the socket, one per sample as in lockstep.  The
+    vehicle file, simulator options (``vehicle_options``) and onboard parameters are the runner's,
+    stored as the onboard's parameter server stores them (float32 / int); the telemetry is what the
+    onboard would stream (its stream scheduler and encoder in vehicle time, each message packed and
+    decoded again as a ground station decodes it); the truth rows are the simulator's (50 Hz)."""
     import tempfile
     import time
 
     from harness.scenarios.definitions import vehicle_options
     from harness.scenarios.run import Telemetry, scenario_setup, summarise, with_payload
     from onboard.node import telemetry as streams
+    from protocol import hil_codec
     from protocol.dialect import mavlink
     from protocol.param_server import ParamServer
     from protocol.telemetry import TelemetryScheduler
+    from sim.server import SimServer
 
     scenario, vehicle_path, config, all_params = scenario_setup(name, vehicle, params, duration)
-    if scenario.rate_hz != 1000.0:
-        raise ValueError(f"scenario {name}: the in-process flight steps at 1 kHz, not {scenario.rate_hz} Hz")
     values = ParamServer(PARAMS, {k: float(v) for k, v in all_params.items()}).values
-    options = vehicle_options(scenario)
-    del options["rotational_only"]  # Flight's test_stand
     with tempfile.TemporaryDirectory(prefix=f"arc-inproc-{name}-") as workdir:
         path = with_payload(vehicle_path, config, scenario, workdir) if scenario.payload else vehicle_path
-        flight = Flight(str(path), params=values, test_stand=scenario.test_stand, seed=seed, **options)
-    core, v = flight.core, flight.vehicle
+        sim = Vehicle(str(path), seed=seed, **vehicle_options(scenario))
+        core = OnboardCore(load_airframe(path), values, None, test_stand=scenario.test_stand, auto=True)
+    server = SimServer(sim, rate_hz=scenario.rate_hz, duration=scenario.duration, truth_hz=0.0, log=lambda _: None)
+    reader = hil_codec.FrameReader()
+    ids = (hil_codec.HIL_SENSOR_ID, hil_codec.HIL_STATE_QUATERNION_ID, hil_codec.ESC_STATUS_ID,
+           hil_codec.BATTERY_STATUS_ID)
     schedule = TelemetryScheduler(streams.STREAMS_FAST, None)
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    armed_flag = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     recorded = Telemetry()
     truth_rows = []
+    end_us = int(scenario.duration * 1e6)
+    truth_every = max(1, round(scenario.rate_hz / 50.0))
+    seq = 0
     started = time.monotonic()
-    for step in range(int(round(scenario.duration / flight.dt))):
-        if step % 20 == 0:
-            b = v.body
-            truth_rows.append({"t": v.time_us * 1e-6, "pos": [b.px, b.py, b.pz], "q": [b.qw, b.qx, b.qy, b.qz],
+    while sim.time_us < end_us:
+        if server.steps % truth_every == 0:
+            b = sim.body
+            truth_rows.append({"t": sim.time_us * 1e-6, "pos": [b.px, b.py, b.pz], "q": [b.qw, b.qx, b.qy, b.qz],
                                "mass": b.mass})
-        flight.step()
+        reader.feed(server.sensor_frames())
+        for msgid, _sys, _comp, payload, _raw in reader.frames():
+            if msgid == ids[0]:
+                core.on_sensor(hil_codec.decode_hil_sensor(payload))
+            elif msgid == ids[1]:
+                core.on_state(hil_codec.decode_hil_state_quaternion(payload))
+            elif msgid == ids[2]:
+                core.on_esc(hil_codec.decode_esc_status(payload))
+            elif msgid == ids[3]:
+                core.on_battery(hil_codec.parse_slow(msgid, payload))
+        server._handle(hil_codec.encode_hil_actuator_controls(seq, 1, 1, core.t_us, core.controls,
+                                                              armed_flag if core.supervisor.armed else 0, 1))
+        seq = (seq + 1) & 0xFF
+        server._step(truth_logged=True)
         while core.outbox:
             text = core.outbox.pop(0)[1].encode("utf-8", "replace")
             for first in range(0, len(text), 50):   # STATUSTEXT chunks, as the onboard sends them
@@ -113,4 +136,3 @@ def fly_scenario(name, *, params=None, seed=0, duration=None, vehicle=None):
                 recorded.add(mav.decode(bytearray(msg.pack(mav))))
     return summarise(name, scenario, config, all_params, recorded, truth_rows,
                      wall_time_s=time.monotonic() - started, transport="in-process")
-

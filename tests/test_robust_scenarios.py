@@ -1,8 +1,9 @@
 """The robust-adaptation scenarios: composite adaptation against MRAC on the same inputs and noise
 (thesis fig. 5.12) and the six-parameter law on a vehicle with products of inertia, over real
 processes; the dead-zone on the thesis's bursting setup (fig. 5.10) for its 600 s in one process
-(tests/inproc.py: the same simulator and onboard core, coupled as the vehicle link carries them,
-two to five times faster than the two processes), after a test that the two agree on that scenario."""
+(tests/inproc.py's fly_scenario: the simulator and the onboard core coupled through the vehicle
+link's frames without the socket, several times faster), after a test that it flies exactly as
+the two processes do."""
 
 import pytest
 
@@ -33,23 +34,24 @@ def test_six_parameter_law_learns_the_products_of_inertia():
 
 
 def test_the_bursting_scenario_flies_the_same_in_process_as_over_the_link():
-    # GIVEN the dead-zone on the bursting setup for its first 10 s: Jzz learns from zero on the first
-    # yaw pulse (1.5-3 s), then the dead-zone holds it (both ways the 600 s flight ends on the 3 s value)
+    # GIVEN the dead-zone on the bursting setup for its first 10 s, over the link and in process
+    # (Jzz learns from zero on the first yaw pulse, 1.5-3 s, then the dead-zone holds it)
     link = run_scenario("bursting", params={"ARC_MOD": 1}, duration=10.0)
     here = fly_scenario("bursting", params={"ARC_MOD": 1}, duration=10.0)
     assert (link["transport"], here["transport"]) == ("mavlink-tcp", "in-process")
-    # THEN the figures agree within the noise (same seed; the simulator's second accelerometer draw
-    # per HIL_STATE_QUATERNION and the float32 of the link make the noise differ; measured: Jzz
-    # 0.009665 over the link, 0.009657 here, tracking rms within 6 %, max 0.141 and 0.139 rad/s;
-    # after 600 s: Jzz the same, rms [0.00571, 0.00583, 0.00976] and [0.00570, 0.00571, 0.00977])
-    assert here["sim_time_s"] == link["sim_time_s"]
-    assert here["telemetry_messages"] == link["telemetry_messages"]  # the same streams at the same times
-    assert here["inertia_estimate"][2] == pytest.approx(link["inertia_estimate"][2], rel=0.005)
+    # THEN every figure is the same to the last bit, and so is every sample of the telemetry: the
+    # same frames, the same noise, the same parameters, the same streams at the same vehicle times
+    figures = [k for k in link if k not in ("wall_time_s", "transport", "workdir", "statustext")
+               and not k.startswith("_")]
+    assert {k: here[k] for k in figures} == {k: link[k] for k in figures}
     assert here["inertia_error_pct"][2] > 5.0  # Jzz from zero: a real transient, not a trivial agreement
-    assert all(abs(j) < 1e-6 for j in here["inertia_estimate"][:2] + link["inertia_estimate"][:2])
-    assert here["tracking_rms"] == pytest.approx(link["tracking_rms"], rel=0.15)
-    assert here["tracking_max"] == pytest.approx(link["tracking_max"], rel=0.1)
-    assert here["monitor_flagged_at_s"] is None and link["monitor_flagged_at_s"] is None
+    mine, theirs = here["_telemetry"], link["_telemetry"]
+    assert mine.messages == theirs.messages > 700
+    assert (mine.inertia_t, mine.inertia) == (theirs.inertia_t, theirs.inertia)
+    assert (mine.rate_t, mine.rate_errors) == (theirs.rate_t, theirs.rate_errors)
+    assert (mine.monitor_t, mine.monitor_flags) == (theirs.monitor_t, theirs.monitor_flags)
+    assert [(r["t"], r["pos"], r["q"]) for r in here["_truth_rows"]] == \
+        [(r["t"], r["pos"], r["q"]) for r in link["_truth_rows"]]
 
 
 def test_dead_zone_learns_jzz_and_leaves_the_unexcited_axes_alone_over_600_s():
