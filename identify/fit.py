@@ -24,13 +24,14 @@ Pure functions over arrays; no I/O, no clock.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from onboard.estimation.actuator_lag_from_rates import ActuatorLagFromRates, filter_coefficients
 from onboard.estimation.mass_estimator import MassEstimator, MassMode, calibrate_kn
 from onboard.estimation.motor_lag import MotorLagEstimator
+from identify.output_error import output_error_fit
 
 __all__ = ["G_DEFAULT", "AxisFitResult", "HoverFit", "RatesFit", "Uniform", "filter_bandwidth_hz", "fit_hover_form",
            "split_halves", "fit_hover_thrust",
@@ -50,17 +51,21 @@ class Uniform:
     gyro: np.ndarray
     command: np.ndarray
     learn: np.ndarray            # bool (N,): airborne
+    thrust: np.ndarray | None = None     # (N,) the collective command, or None
 
 
 def resample(t_s: np.ndarray, gyro: np.ndarray, command: np.ndarray, airborne: np.ndarray,
-             rate_hz: float) -> Uniform:
-    """Gyro interpolated, command and airborne flag held, on a grid at ``rate_hz``."""
+             rate_hz: float, thrust: np.ndarray | None = None) -> Uniform:
+    """Gyro interpolated, command, thrust and airborne flag held, on a grid at ``rate_hz``."""
     dt = 1.0 / rate_hz
     n = int(math.floor((t_s[-1] - t_s[0]) / dt)) + 1
     t = t_s[0] + dt * np.arange(n)
     g = np.column_stack([np.interp(t, t_s, gyro[:, j]) for j in range(3)])
     idx = np.clip(np.searchsorted(t_s, t, side="right") - 1, 0, len(t_s) - 1)
-    return Uniform(dt, t, g, command[idx], airborne[idx].astype(bool))
+    th = None
+    if thrust is not None and np.isfinite(thrust).any():
+        th = np.nan_to_num(np.asarray(thrust, dtype=float)[idx])
+    return Uniform(dt, t, g, command[idx], airborne[idx].astype(bool), th)
 
 
 def filter_bandwidth_hz(rate_hz: float) -> float:
@@ -93,6 +98,7 @@ class RatesFit:
     learn_s: float
     bandwidth_hz: float
     series: dict                                    # for plots: t, measured and predicted s F w per axis
+    thrust_torque: tuple[float, ...] = (0.0, 0.0, 0.0)   # k per axis: command units per unit thrust
 
 
 def _estimator(dt: float, bandwidth_hz: float) -> ActuatorLagFromRates:
@@ -125,10 +131,10 @@ def _run(u: Uniform, learn: np.ndarray, bandwidth_hz: float) -> tuple[AxisFitRes
     keep = _near_learning(learn, u.dt_s)
     for w, c, flag in zip(u.gyro[keep].tolist(), u.command[keep].tolist(), learn[keep].tolist()):
         update(w, c, flag)
-    res = est.estimate()
+    axes = output_error_fit(est, gyroscopic=False)
     return tuple(AxisFitResult(a.inertia, a.damping, a.bias, a.lag.best_fit if math.isfinite(a.lag.best_fit)
                                else a.lag.time_constant, a.lag.identified, a.lag.reason, a.lag.rel_std,
-                               a.lag.best_fit) for a in res.axes)
+                               a.lag.best_fit) for a in axes)
 
 
 def _filter2(x: np.ndarray, lam: float, dt: float, first_order_hold: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -196,31 +202,69 @@ def split_halves(mask: np.ndarray, dt: float, block_s: float = BLOCK_S) -> tuple
     return first, mask & ~first
 
 
+THRUST_LAG_S = 0.05      # the lag of the thrust-torque regression (its gain hardly depends on it)
+
+
+def _thrust_torque(ftau: np.ndarray, fthr: np.ndarray, fw: np.ndarray, sfw: np.ndarray, mask: np.ndarray,
+                   dt: float) -> float:
+    """k of a torque k (thrust - ref) the body gets besides the command (eq. 2 with one more
+    regressor, F thrust through the lag, at THRUST_LAG_S): 0 where the thrust does not vary."""
+    if mask.sum() < 50:
+        return 0.0
+    y = _pt1(ftau, THRUST_LAG_S, dt)[mask]
+    z = _pt1(fthr, THRUST_LAG_S, dt)[mask]
+    phi = np.column_stack([sfw[mask], fw[mask], np.ones(len(y)), z])
+    scale = np.sqrt(np.sum(phi * phi, axis=0))
+    if not np.all(scale > 0.0) or not np.all(np.isfinite(phi)):
+        return 0.0
+    coef, *_ = np.linalg.lstsq(phi / scale, y, rcond=1e-9)
+    k = -float(coef[3] / scale[3])
+    return k if math.isfinite(k) else 0.0
+
+
 def fit_rates(u: Uniform) -> RatesFit:
-    """Run the rates estimator on all airborne samples, on each half, and check each half on the other."""
+    """Run the rates estimator on all airborne samples, on each half, and check each half on the other.
+
+    With the collective command (``u.thrust``) the torque the body gets is taken as the command plus
+    k (thrust - its airborne mean) per axis: a centre of mass off the rotors' centre, or rotors
+    that give more thrust than others for the same command, make a torque in proportion to the
+    thrust, which the rate loop cancels. A constant bias is that torque at one thrust only: at a
+    take-off (40 % above the hover thrust) it leaves a fifth of a manoeuvre's angular acceleration
+    unexplained on a drawn 0.65 kg quad (held-out R^2 0.55). k is fitted on each half's samples
+    (``_thrust_torque``) and the estimator then fits the command so corrected."""
     bw = filter_bandwidth_hz(1.0 / u.dt_s)
     lam = 2.0 * math.pi * bw
-    airborne_time = np.cumsum(u.learn) * u.dt_s
+    dt = u.dt_s
+    airborne_time = np.cumsum(u.learn) * dt
     total = float(airborne_time[-1]) if len(airborne_time) else 0.0
-    first, second = split_halves(u.learn, u.dt_s)
-    halves = (_run(u, first, bw), _run(u, second, bw))
-    full = tuple(_mean_fit(h0, h1) for h0, h1 in zip(*halves))
+    first, second = split_halves(u.learn, dt)
     # the regressors of eq. 2, once per axis (the estimator's filters over the whole record)
+    filt = [(_filter2(u.gyro[:, a], lam, dt, True), _filter2(u.command[:, a], lam, dt, False)[0]) for a in range(3)]
+    thr = None
+    k_halves = (np.zeros(3), np.zeros(3))
+    if u.thrust is not None and u.learn.any():
+        thr = u.thrust - float(np.mean(u.thrust[u.learn]))
+        fthr, _ = _filter2(thr, lam, dt, False)
+        k_halves = tuple(np.array([_thrust_torque(filt[a][1], fthr, filt[a][0][0], filt[a][0][1], half, dt)
+                                   for a in range(3)]) for half in (first, second))
+    commands = [u.command if thr is None else u.command + thr[:, None] * k[None, :] for k in k_halves]
+    halves = (_run(replace(u, command=commands[0]), first, bw), _run(replace(u, command=commands[1]), second, bw))
+    full = tuple(_mean_fit(h0, h1) for h0, h1 in zip(*halves))
+    k_full = 0.5 * (k_halves[0] + k_halves[1])
     r2s, ci_j, ci_d = [], [], []
     series = {"t": u.t_s, "measured": [], "predicted": [], "mask_first": first, "mask_second": second}
     n_eff = max(1.0, total * lam / 4.0)
     for a in range(3):
-        fw, sfw = _filter2(u.gyro[:, a], lam, u.dt_s, True)
-        ftau, _ = _filter2(u.command[:, a], lam, u.dt_s, False)
+        (fw, sfw), ftau = filt[a]
 
-        def predict(fit: AxisFitResult) -> np.ndarray:
+        def predict(fit: AxisFitResult, k: float) -> np.ndarray:
             if not (math.isfinite(fit.inertia) and fit.inertia != 0.0 and math.isfinite(fit.time_constant_s)):
                 return np.full(len(sfw), np.nan)
-            y = _pt1(ftau, fit.time_constant_s, u.dt_s)
+            y = _pt1(ftau if thr is None else ftau + k * fthr, fit.time_constant_s, dt)
             return (y - fit.damping * fw - fit.bias) / fit.inertia
 
-        p_second = predict(halves[0][a])      # fitted on the first half
-        p_first = predict(halves[1][a])
+        p_second = predict(halves[0][a], k_halves[0][a])      # fitted on the first half
+        p_first = predict(halves[1][a], k_halves[1][a])
         r2s.append((_r2(sfw[second], p_second[second]), _r2(sfw[first], p_first[first])))
         pred = np.where(second, p_second, p_first)
         series["measured"].append(sfw)
@@ -229,7 +273,7 @@ def fit_rates(u: Uniform) -> RatesFit:
         f = full[a]
         m = u.learn
         if m.sum() > 10 and math.isfinite(f.inertia) and math.isfinite(f.time_constant_s):
-            y = _pt1(ftau, f.time_constant_s, u.dt_s)[m]
+            y = _pt1(ftau if thr is None else ftau + k_full[a] * fthr, f.time_constant_s, dt)[m]
             phi = np.column_stack([sfw[m], fw[m], np.ones(int(m.sum()))])
             res = y - phi @ np.array([f.inertia, f.damping, f.bias])
             s2 = float(res @ res) / max(1, len(res) - 3)
@@ -242,7 +286,8 @@ def fit_rates(u: Uniform) -> RatesFit:
             sj = sd = math.inf
         ci_j.append((f.inertia - Z95 * sj, f.inertia + Z95 * sj))
         ci_d.append((f.damping - Z95 * sd, f.damping + Z95 * sd))
-    return RatesFit(full, halves, tuple(r2s), tuple(ci_j), tuple(ci_d), total, bw, series)
+    return RatesFit(full, halves, tuple(r2s), tuple(ci_j), tuple(ci_d), total, bw, series,
+                    tuple(float(k) for k in k_full))
 
 
 @dataclass(frozen=True)

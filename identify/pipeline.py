@@ -91,7 +91,7 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
         s = _command_from_motors(s, airframe, rotors, km)
     airborne = refine_airborne(s.t_s, s.thrust, s.accel, s.airborne) if np.isfinite(s.accel).any() else (
         s.airborne & (np.nan_to_num(s.thrust) > 0.0))
-    u = resample(s.t_s, s.gyro, s.command, airborne, s.rate_hz) if len(s.t_s) > 10 and s.rate_hz > 0 else None
+    u = resample(s.t_s, s.gyro, s.command, airborne, s.rate_hz, s.thrust) if len(s.t_s) > 10 and s.rate_hz > 0 else None
     airborne_s = float(u.learn.sum() * u.dt_s) if u is not None else 0.0
     rates = fit_rates(u) if u is not None and airborne_s > 0.0 else None
     absolute_cmd = s.autopilot == "arc"
@@ -134,7 +134,7 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
                 notes.append(f"kn not calibrated: {exc}")
             if kn is not None:
                 torque = (_torque_matrix(rotors, km) @ (kn * speeds2).T).T
-                ui = resample(s.t_s, s.gyro, torque, airborne, s.rate_hz)
+                ui = resample(s.t_s, s.gyro, torque, airborne, s.rate_hz, s.thrust)
                 inertia_fit = fit_rates(ui)
                 inertia_models = axis_models(inertia_fit, airborne_s, s.rate_hz, absolute=True)
                 inertia = _inertia_json(inertia_models, 1.0)
