@@ -31,9 +31,10 @@ import numpy as np
 from onboard.estimation.actuator_lag_from_rates import ActuatorLagFromRates, filter_coefficients
 from onboard.estimation.mass_estimator import MassEstimator, MassMode, calibrate_kn
 from onboard.estimation.motor_lag import MotorLagEstimator
-from identify.output_error import output_error_fit
+from identify.output_error import instrumental_curve, output_error_fit
 
 __all__ = ["G_DEFAULT", "AxisFitResult", "HoverFit", "RatesFit", "Uniform", "filter_bandwidth_hz", "fit_hover_form",
+           "hold_fraction",
            "split_halves", "fit_hover_thrust",
            "fit_mass", "fit_motor_lag", "fit_rates", "kn_from_hover", "resample"]
 
@@ -52,20 +53,53 @@ class Uniform:
     command: np.ndarray
     learn: np.ndarray            # bool (N,): airborne
     thrust: np.ndarray | None = None     # (N,) the collective command, or None
+    rate_sp: np.ndarray | None = None    # (N, 3) the rate setpoint, rad/s, or None
+
+
+def hold_fraction(log_rate_hz: float, loop_rate_hz: float | None) -> float:
+    """alpha of ``resample``: the share of the next logged command in the command held over a log
+    period. The autopilot changes its command every loop step and the log keeps one step in
+    every r = loop rate / log rate: held over the period, that snapshot lags the commands the
+    motors got by about half a period, and the lag fitted comes out short by as much (a drawn
+    hexa's 84 ms motors at 50 Hz: 49 ms, the effectiveness 17 % low). The mean over the period
+    of the commands interpolated linearly between snapshots is u_k + alpha (u_k+1 - u_k),
+    alpha = (r - 1) / (2 r): 0 for a log of every step, 1/2 for a much faster loop (the default
+    when the log does not say its loop rate)."""
+    if not (log_rate_hz > 0.0):
+        return 0.0
+    if loop_rate_hz is None or not (loop_rate_hz > 0.0):
+        return 0.5
+    r = max(1.0, loop_rate_hz / log_rate_hz)
+    return (r - 1.0) / (2.0 * r)
 
 
 def resample(t_s: np.ndarray, gyro: np.ndarray, command: np.ndarray, airborne: np.ndarray,
-             rate_hz: float, thrust: np.ndarray | None = None) -> Uniform:
-    """Gyro interpolated, command, thrust and airborne flag held, on a grid at ``rate_hz``."""
+             rate_hz: float, thrust: np.ndarray | None = None, hold: float = 0.0,
+             rate_sp: np.ndarray | None = None) -> Uniform:
+    """On a grid at ``rate_hz``: the gyro and the rate setpoint interpolated, the airborne flag held,
+    the command and the thrust held with ``hold`` (``hold_fraction``) of the next sample:
+    (1 - hold) u_k + hold u_k+1."""
     dt = 1.0 / rate_hz
-    n = int(math.floor((t_s[-1] - t_s[0]) / dt)) + 1
+    # a grid point a rounding error before its sample belongs to that sample, not to the one before:
+    # without the tolerance a 50 Hz log held every command one period late (1999 of 2000 points)
+    tol = 1e-3 * dt
+    n = int(math.floor((t_s[-1] - t_s[0] + tol) / dt)) + 1
     t = t_s[0] + dt * np.arange(n)
     g = np.column_stack([np.interp(t, t_s, gyro[:, j]) for j in range(3)])
-    idx = np.clip(np.searchsorted(t_s, t, side="right") - 1, 0, len(t_s) - 1)
+    idx = np.clip(np.searchsorted(t_s, t + tol, side="right") - 1, 0, len(t_s) - 1)
+    nxt = np.minimum(idx + 1, len(t_s) - 1)
+
+    def held(x: np.ndarray) -> np.ndarray:
+        return x[idx] if hold == 0.0 else (1.0 - hold) * x[idx] + hold * x[nxt]
+
     th = None
     if thrust is not None and np.isfinite(thrust).any():
-        th = np.nan_to_num(np.asarray(thrust, dtype=float)[idx])
-    return Uniform(dt, t, g, command[idx], airborne[idx].astype(bool), th)
+        th = np.nan_to_num(held(np.asarray(thrust, dtype=float)))
+    sp = None
+    if rate_sp is not None and np.isfinite(rate_sp).all(axis=1).sum() >= 2:
+        ok = np.isfinite(rate_sp).all(axis=1)
+        sp = np.column_stack([np.interp(t, t_s[ok], rate_sp[ok, j]) for j in range(3)])
+    return Uniform(dt, t, g, held(command), airborne[idx].astype(bool), th, sp)
 
 
 def filter_bandwidth_hz(rate_hz: float) -> float:
@@ -98,7 +132,7 @@ class RatesFit:
     learn_s: float
     bandwidth_hz: float
     series: dict                                    # for plots: t, measured and predicted s F w per axis
-    thrust_torque: tuple[float, ...] = (0.0, 0.0, 0.0)   # k per axis: command units per unit thrust
+    couplings: tuple = ()    # per axis: torque per unit (thrust, roll, pitch, yaw command) besides its own
 
 
 def _estimator(dt: float, bandwidth_hz: float) -> ActuatorLagFromRates:
@@ -125,13 +159,13 @@ def _near_learning(learn: np.ndarray, dt: float) -> np.ndarray:
     return keep
 
 
-def _run(u: Uniform, learn: np.ndarray, bandwidth_hz: float) -> tuple[AxisFitResult, ...]:
+def _run(u: Uniform, learn: np.ndarray, bandwidth_hz: float, curves=None) -> tuple[AxisFitResult, ...]:
     est = _estimator(u.dt_s, bandwidth_hz)
     update = est.update
     keep = _near_learning(learn, u.dt_s)
     for w, c, flag in zip(u.gyro[keep].tolist(), u.command[keep].tolist(), learn[keep].tolist()):
         update(w, c, flag)
-    axes = output_error_fit(est, gyroscopic=False)
+    axes = output_error_fit(est, gyroscopic=False, curves=curves)
     return tuple(AxisFitResult(a.inertia, a.damping, a.bias, a.lag.best_fit if math.isfinite(a.lag.best_fit)
                                else a.lag.time_constant, a.lag.identified, a.lag.reason, a.lag.rel_std,
                                a.lag.best_fit) for a in axes)
@@ -202,36 +236,125 @@ def split_halves(mask: np.ndarray, dt: float, block_s: float = BLOCK_S) -> tuple
     return first, mask & ~first
 
 
-THRUST_LAG_S = 0.05      # the lag of the thrust-torque regression (its gain hardly depends on it)
-
-
-def _thrust_torque(ftau: np.ndarray, fthr: np.ndarray, fw: np.ndarray, sfw: np.ndarray, mask: np.ndarray,
-                   dt: float) -> float:
-    """k of a torque k (thrust - ref) the body gets besides the command (eq. 2 with one more
-    regressor, F thrust through the lag, at THRUST_LAG_S): 0 where the thrust does not vary."""
-    if mask.sum() < 50:
-        return 0.0
-    y = _pt1(ftau, THRUST_LAG_S, dt)[mask]
-    z = _pt1(fthr, THRUST_LAG_S, dt)[mask]
-    phi = np.column_stack([sfw[mask], fw[mask], np.ones(len(y)), z])
+def _lstsq_scaled(phi: np.ndarray, y: np.ndarray) -> np.ndarray:
     scale = np.sqrt(np.sum(phi * phi, axis=0))
-    if not np.all(scale > 0.0) or not np.all(np.isfinite(phi)):
-        return 0.0
+    scale[scale <= 0.0] = 1.0
     coef, *_ = np.linalg.lstsq(phi / scale, y, rcond=1e-9)
-    k = -float(coef[3] / scale[3])
-    return k if math.isfinite(k) else 0.0
+    return coef / scale
+
+
+def _couplings(lagged: list[np.ndarray], fw: list[np.ndarray], sfw: list[np.ndarray], mask: np.ndarray,
+               n_eff: float) -> np.ndarray:
+    """(3, 4) C: per axis a, the part C[a] . x of its command that only cancels a torque -C[a] . x
+    the body gets besides the command (J w' + D w + b = G_T (u_a - C[a] . x)), x = (thrust, roll,
+    pitch, yaw command) centred, C[a, 1 + a] = 0; zero without samples.
+
+    ``lagged[j]`` holds G_Tj F x at the bank's rate, one per candidate lag (``fw``, ``sfw`` and
+    ``mask`` at that rate too). In two steps, the axis's own model first: eq. 2 with the thrust
+    as one more regressor, at the lag whose output error (s F w regressed on the lagged command,
+    the lagged thrust, F w and 1, as in identify.output_error) is the smallest; then what that
+    model leaves of the lagged command, regressed on the other two axes' lagged commands. The
+    other axes come second because they may move with the axis itself: excited together at the
+    same frequencies (a multi-sine on every axis), a joint fit explains the own model's misfit by
+    them and gives couplings of 0.6 where there are none; after the own model only what it cannot
+    explain is left to them (a yaw manoeuvre's roll command on a quad with unequal motors). A
+    coupling is kept only when it stands clear of its error (``_significant``, ``n_eff``
+    independent samples, the estimator's count)."""
+    c = np.zeros((3, 4))
+    if mask.sum() < 50:
+        return c
+    for a in range(3):
+        s, w = sfw[a][mask], fw[a][mask]
+        ones = np.ones(len(s))
+        best, fit = math.inf, None
+        for lag in lagged:
+            z = lag[mask]
+            if not np.all(np.isfinite(z)):
+                continue
+            own, thr = z[:, 1 + a], z[:, 0]
+            psi = np.column_stack([own, thr, w, ones])
+            res = s - psi @ _lstsq_scaled(psi, s)
+            err = float(res @ res)
+            if err < best:
+                best, fit = err, z
+        if fit is None:
+            continue
+        own, thr = fit[:, 1 + a], fit[:, 0]
+        phi = np.column_stack([s, w, ones, thr])
+        coef = _lstsq_scaled(phi, own)
+        if not np.all(np.isfinite(coef)):
+            continue
+        rest = own - phi @ coef
+        others = [i for i in (1, 2, 3) if i != 1 + a]
+        psi = np.column_stack([fit[:, i] for i in others] + [ones])
+        cross = _lstsq_scaled(psi, rest)
+        if _significant(phi, rest, 3, coef[3], n_eff):
+            c[a, 0] = coef[3]
+        if np.all(np.isfinite(cross)):
+            for j, i in enumerate(others):
+                if _significant(psi, rest - psi @ cross, j, cross[j], n_eff):
+                    c[a, i] = cross[j]
+    return c
+
+
+COUPLING_T_MIN = 4.0     # a coupling is kept when it is this many standard errors from zero
+
+
+def _significant(phi: np.ndarray, residual: np.ndarray, column: int, value: float, n_eff: float) -> bool:
+    """|value| at least COUPLING_T_MIN standard errors of least squares on ``phi`` (the residual's
+    variance, the samples counted as ``n_eff`` independent ones). On drawn quads without ESC
+    telemetry the yaw command's share of the roll and pitch commands stands 30 to 57 errors from
+    zero; on a flight with no coupling at all (each axis a multi-sine of the same frequencies) the
+    fitted ones stood 0.1 to 2.2 from it and, kept, put the yaw effectiveness 3 % off."""
+    n = len(residual)
+    if n <= phi.shape[1] or not math.isfinite(value):
+        return False
+    try:
+        cov = np.linalg.inv(phi.T @ phi)
+    except np.linalg.LinAlgError:
+        return False
+    s2 = float(residual @ residual) / (n - phi.shape[1]) * (n / max(n_eff, 1.0))
+    se = math.sqrt(max(cov[column, column] * s2, 0.0))
+    return se > 0.0 and abs(value) >= COUPLING_T_MIN * se
+
+
+INSTRUMENT_LAGS_S = (0.02, 0.05, 0.1, 0.2)   # the setpoint's lagged copies among the instruments
+MIN_INSTRUMENT_R2 = 0.3    # the instruments explain at least this of s F w, or the lag is chosen without them
+
+
+def _instruments(u: Uniform, lam: float, fx: np.ndarray | None, step: int) -> list[np.ndarray] | None:
+    """Per axis, the instruments of identify.output_error.instrumental_curve at the bank's rate:
+    the axis's setpoint filtered (F r, s F r) and lagged (INSTRUMENT_LAGS_S), the other axes'
+    F r and the thrust. None without a rate setpoint."""
+    if u.rate_sp is None or not np.all(np.isfinite(u.rate_sp)):
+        return None
+    dt = u.dt_s
+    fr = [_filter2(u.rate_sp[:, a], lam, dt, True) for a in range(3)]
+    out = []
+    for a in range(3):
+        f1, f2 = fr[a][0][::step], fr[a][1][::step]
+        cols = [f2, f1]
+        for tau in INSTRUMENT_LAGS_S:
+            cols += [_pt1(f2, tau, dt * step), _pt1(f1, tau, dt * step)]
+        cols += [fr[b][0][::step] for b in range(3) if b != a]
+        if fx is not None:
+            cols.append(fx[::step, 0])
+        out.append(np.column_stack(cols))
+    return out
 
 
 def fit_rates(u: Uniform) -> RatesFit:
     """Run the rates estimator on all airborne samples, on each half, and check each half on the other.
 
-    With the collective command (``u.thrust``) the torque the body gets is taken as the command plus
-    k (thrust - its airborne mean) per axis: a centre of mass off the rotors' centre, or rotors
-    that give more thrust than others for the same command, make a torque in proportion to the
-    thrust, which the rate loop cancels. A constant bias is that torque at one thrust only: at a
-    take-off (40 % above the hover thrust) it leaves a fifth of a manoeuvre's angular acceleration
-    unexplained on a drawn 0.65 kg quad (held-out R^2 0.55). k is fitted on each half's samples
-    (``_thrust_torque``) and the estimator then fits the command so corrected."""
+    The torque the body gets is taken as each axis's command plus a linear function of the other
+    axes' commands and of the collective thrust (``_couplings``): a centre of mass off the rotors'
+    centre makes a torque in proportion to the thrust, and rotors that give more thrust than
+    others for the same command (no ESC telemetry to divide it out) make a roll and pitch torque
+    of a yaw command and of the thrust. The rate loop cancels them, so its command holds them.
+    A constant bias is that torque at one thrust and one yaw command only: on drawn quads it left
+    a take-off (40 % above the hover thrust) and every yaw manoeuvre's roll and pitch unexplained
+    (held-out R^2 0.55 to 0.77). The couplings are fitted on each half's samples and the estimator
+    then fits the command so corrected; the effectiveness is that of the axis's own command."""
     bw = filter_bandwidth_hz(1.0 / u.dt_s)
     lam = 2.0 * math.pi * bw
     dt = u.dt_s
@@ -239,32 +362,62 @@ def fit_rates(u: Uniform) -> RatesFit:
     total = float(airborne_time[-1]) if len(airborne_time) else 0.0
     first, second = split_halves(u.learn, dt)
     # the regressors of eq. 2, once per axis (the estimator's filters over the whole record)
-    filt = [(_filter2(u.gyro[:, a], lam, dt, True), _filter2(u.command[:, a], lam, dt, False)[0]) for a in range(3)]
-    thr = None
-    k_halves = (np.zeros(3), np.zeros(3))
-    if u.thrust is not None and u.learn.any():
-        thr = u.thrust - float(np.mean(u.thrust[u.learn]))
-        fthr, _ = _filter2(thr, lam, dt, False)
-        k_halves = tuple(np.array([_thrust_torque(filt[a][1], fthr, filt[a][0][0], filt[a][0][1], half, dt)
-                                   for a in range(3)]) for half in (first, second))
-    commands = [u.command if thr is None else u.command + thr[:, None] * k[None, :] for k in k_halves]
-    halves = (_run(replace(u, command=commands[0]), first, bw), _run(replace(u, command=commands[1]), second, bw))
+    fws = [_filter2(u.gyro[:, a], lam, dt, True) for a in range(3)]
+    fw_l, sfw_l = [f[0] for f in fws], [f[1] for f in fws]
+    ftau_l = [_filter2(u.command[:, a], lam, dt, False)[0] for a in range(3)]
+    c_halves = (np.zeros((3, 4)), np.zeros((3, 4)))
+    x = fx = None
+    if u.learn.sum() > 0:
+        thr = u.thrust if u.thrust is not None else np.zeros(len(u.t_s))
+        x = np.column_stack([thr, u.command])
+        x = x - x[u.learn].mean(axis=0)
+        fx = np.column_stack([_filter2(x[:, 0], lam, dt, False)[0]] + [ftau_l[a] - (ftau_l[a][u.learn].mean())
+                                                                       for a in range(3)])
+        # centring after the filter equals filtering the centred command (F keeps a constant)
+    step = DECIMATION
+    grid = _estimator(dt, bw).candidates
+    lagged = None
+    if fx is not None:
+        fxd = fx[::step]
+        lagged = [np.column_stack([_pt1(fxd[:, i], t, dt * step) for i in range(4)]) for t in grid]
+        fwd, sfwd = [w[::step] for w in fw_l], [w[::step] for w in sfw_l]
+        c_halves = tuple(_couplings(lagged, fwd, sfwd, half[::step], max(1.0, half.sum() * dt * lam / 4.0))
+                         for half in (first, second))
+    instruments = _instruments(u, lam, fx, step) if lagged is not None else None
+    curves = [None, None]
+    if instruments is not None:
+        for h, (half, c) in enumerate(zip((first, second), c_halves)):
+            m = half[::step]
+            if m.sum() < 50:
+                continue
+            per_axis = []
+            for a in range(3):
+                targets = np.column_stack([lag[:, 1 + a] - lag @ c[a] for lag in lagged])[m]
+                w_j, mix, strength = instrumental_curve(sfwd[a][m], fwd[a][m], targets, instruments[a][m])
+                per_axis.append((w_j, mix) if strength >= MIN_INSTRUMENT_R2 and np.all(np.isfinite(w_j)) else None)
+            curves[h] = per_axis
+    commands = [u.command if x is None else u.command - x @ c.T for c in c_halves]
+    halves = (_run(replace(u, command=commands[0]), first, bw, curves[0]),
+              _run(replace(u, command=commands[1]), second, bw, curves[1]))
     full = tuple(_mean_fit(h0, h1) for h0, h1 in zip(*halves))
-    k_full = 0.5 * (k_halves[0] + k_halves[1])
+    c_full = 0.5 * (c_halves[0] + c_halves[1])
     r2s, ci_j, ci_d = [], [], []
     series = {"t": u.t_s, "measured": [], "predicted": [], "mask_first": first, "mask_second": second}
     n_eff = max(1.0, total * lam / 4.0)
     for a in range(3):
-        (fw, sfw), ftau = filt[a]
+        fw, sfw = fw_l[a], sfw_l[a]
 
-        def predict(fit: AxisFitResult, k: float) -> np.ndarray:
+        def corrected(c: np.ndarray) -> np.ndarray:
+            return ftau_l[a] if fx is None else ftau_l[a] - fx @ c[a]
+
+        def predict(fit: AxisFitResult, c: np.ndarray) -> np.ndarray:
             if not (math.isfinite(fit.inertia) and fit.inertia != 0.0 and math.isfinite(fit.time_constant_s)):
                 return np.full(len(sfw), np.nan)
-            y = _pt1(ftau if thr is None else ftau + k * fthr, fit.time_constant_s, dt)
+            y = _pt1(corrected(c), fit.time_constant_s, dt)
             return (y - fit.damping * fw - fit.bias) / fit.inertia
 
-        p_second = predict(halves[0][a], k_halves[0][a])      # fitted on the first half
-        p_first = predict(halves[1][a], k_halves[1][a])
+        p_second = predict(halves[0][a], c_halves[0])      # fitted on the first half
+        p_first = predict(halves[1][a], c_halves[1])
         r2s.append((_r2(sfw[second], p_second[second]), _r2(sfw[first], p_first[first])))
         pred = np.where(second, p_second, p_first)
         series["measured"].append(sfw)
@@ -273,7 +426,7 @@ def fit_rates(u: Uniform) -> RatesFit:
         f = full[a]
         m = u.learn
         if m.sum() > 10 and math.isfinite(f.inertia) and math.isfinite(f.time_constant_s):
-            y = _pt1(ftau if thr is None else ftau + k_full[a] * fthr, f.time_constant_s, dt)[m]
+            y = _pt1(corrected(c_full), f.time_constant_s, dt)[m]
             phi = np.column_stack([sfw[m], fw[m], np.ones(int(m.sum()))])
             res = y - phi @ np.array([f.inertia, f.damping, f.bias])
             s2 = float(res @ res) / max(1, len(res) - 3)
@@ -287,7 +440,7 @@ def fit_rates(u: Uniform) -> RatesFit:
         ci_j.append((f.inertia - Z95 * sj, f.inertia + Z95 * sj))
         ci_d.append((f.damping - Z95 * sd, f.damping + Z95 * sd))
     return RatesFit(full, halves, tuple(r2s), tuple(ci_j), tuple(ci_d), total, bw, series,
-                    tuple(float(k) for k in k_full))
+                    tuple(tuple(float(v) for v in row) for row in c_full))
 
 
 @dataclass(frozen=True)

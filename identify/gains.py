@@ -84,7 +84,7 @@ class Plant:
         lag = model.time_constant_s if ok.get("lag", model.time_constant_s is not None) else None
         damping = model.damping_per_s if ok.get("damping", model.damping_per_s is not None) else None
         return cls(b=float(model.effectiveness), T=float(lag or 0.0), d=float(model.delay_s or 0.0),
-                   a=float(damping or 0.0))
+                   a=max(float(damping or 0.0), 0.0))
 
 
 @dataclass(frozen=True)
@@ -378,7 +378,7 @@ def _assumptions(model: AxisModel) -> tuple[str, ...]:
     if not model.identified.get("lag", model.time_constant_s is not None) or model.time_constant_s is None:
         out.append(f"lag not identified ({model.reasons.get('lag', 'no value')}): the check assumes none")
     if model.delay_s is None:
-        out.append("no delay identified: the check assumes none")
+        out.append("the loop's delays are inside the lag (a first-order lag stands for both): no separate delay")
     if not model.identified.get("damping", model.damping_per_s is not None) or model.damping_per_s is None:
         out.append("damping not identified: the check assumes none")
     return tuple(out)
@@ -418,7 +418,9 @@ def _gmvc_pid(plant: Plant, sigma: float, model_dt: float, d_on_error: bool, d_c
     kc, ki, kd = compute_pid_gmvc(num, den, model_dt, sigma, 0.0, 0.7)
     if -0.001 < kd < 0.0:
         kd = 0.0  # as the autotune: no D just below zero
-    ff = plant.a / plant.b if feed_forward else 0.0  # the input that holds a rate against the damping
+    # the input that holds a rate against the damping; never negative (MC_*RATE_FF and ATC_RAT_*_FF
+    # have a minimum of 0, and a damping below zero is no plant: Plant.from_axis leaves it out)
+    ff = max(plant.a, 0.0) / plant.b if feed_forward else 0.0
     return Pid(kc, kc * ki * i_scale, kc * kd, ff, d_on_error, d_cutoff, target_cutoff)
 
 
@@ -504,10 +506,13 @@ def design_ardupilot(axes, loop_rate_hz: float = 400.0, rise_time_s: float = PX4
 
 # ====================================================================== ARC
 def _simulate_arc(plant: Plant, p_gain: float, ref_tau: float, mot_tau: float, h: float, seconds: float):
-    """Unit step of the MRAC loop with the estimate converged: u = P (w_m - w) + dw_ref/dt / b, the
-    reference model 1 / (ref_tau s + 1) giving w_ref, w_m = w_ref through the actuator model
-    1 / (mot_tau s + 1) (pseudo-hedge, thesis sec. 5.3.2), the feed-forward J dw_ref/dt in torque
-    (F J_hat, eq. 5.21) divided by tau_auth = b J; both filters integrated exactly."""
+    """Unit step of the MRAC loop with the estimates converged: u = P (w_m - w) + (dw_ref/dt +
+    a w_ref) / b, the reference model 1 / (ref_tau s + 1) giving w_ref, w_m = w_ref through the
+    actuator model 1 / (mot_tau s + 1) (pseudo-hedge, thesis sec. 5.3.2), the feed-forwards
+    J dw_ref/dt (F J_hat, eq. 5.21) and D w_ref (ARC_DAMP = 1, docs/adaptation.md sec. 6) in torque
+    divided by tau_auth = b J (D / tau_auth = a / b); both filters integrated exactly. Without
+    D w_ref the P term alone would hold the damping, P b / (P b + a) of the step: 7 % short on an
+    identified Hummingbird, and the rise never reached."""
     num, den, whole = discretise(plant, h)
     n = int(round(seconds / h))
     y = np.zeros(n)
@@ -525,7 +530,7 @@ def _simulate_arc(plant: Plant, p_gain: float, ref_tau: float, mot_tau: float, h
         dw_ref = (1.0 - w_ref) / ref_tau
         w_ref += k_ref * (1.0 - w_ref)
         w_m += k_mot * (w_ref - w_m)
-        u = p_gain * (w_m - yk) + dw_ref / plant.b  # the law has no damping term: K e holds it
+        u = p_gain * (w_m - yk) + (dw_ref + plant.a * w_ref) / plant.b
         u_hist.insert(0, u)
         u_hist.pop()
     return y
@@ -536,6 +541,20 @@ def _arc_margins(plant: Plant, p_gain: float, h: float):
     w = _frequency_grid(h)
     z = np.exp(1j * w * h)
     return _margins(p_gain * _plant_frequency(num, den, whole, z), w)
+
+
+def _arc_phase_margin(plant: Plant, p_gain: float, h: float) -> float:
+    """The P loop's phase margin, deg: 180 when its gain stays below 1 (no crossover), -180 when
+    it never falls below 1 up to the Nyquist rate (a gain far past any margin). Both read as
+    "no crossover" from the margins alone, and the search for ARC_K then stopped at its lower end
+    (ARC_K = 1e-4 on a model whose loop gain at 1e3 was 2e5)."""
+    pm, _gm, _wc = _arc_margins(plant, p_gain, h)
+    if pm is not None:
+        return pm
+    num, den, whole = discretise(plant, h)
+    w_top = _frequency_grid(h)[-1:]
+    gain_top = abs(p_gain * _plant_frequency(num, den, whole, np.exp(1j * w_top * h))[0])
+    return -180.0 if gain_top >= 1.0 else 180.0
 
 
 def design_arc(axes, rise_time_s: float = PX4_RISE_TIME_S, loop_rate_hz: float = 1000.0,
@@ -561,8 +580,7 @@ def design_arc(axes, rise_time_s: float = PX4_RISE_TIME_S, loop_rate_hz: float =
         tau_auth = plant.b * model.inertia_kg_m2
 
         def pm_of(p):
-            pm, _gm, _wc = _arc_margins(plant, p, h)
-            return pm if pm is not None else 180.0
+            return _arc_phase_margin(plant, p, h)
         p = _search(pm_of, 1e-4, 1e3, design_phase_margin_deg, increasing=False)
         k_axis[model.axis] = (p if p is not None else 1e-4) * tau_auth
     k_gain = min(k_axis.values())
@@ -582,7 +600,7 @@ def design_arc(axes, rise_time_s: float = PX4_RISE_TIME_S, loop_rate_hz: float =
             worst = rise if worst is None else max(worst, rise)
         return worst
     ref_tau = _search(rise_of, 0.005, 5.0, rise_time_s, increasing=True) or 0.1
-    params = {"ARC_K": k_gain, "ARC_GAMMA": k_gain, "ARC_MOT_TAU": mot_tau, "ARC_REF_TAU": ref_tau}
+    params = {"ARC_K": k_gain, "ARC_GAMMA": k_gain, "ARC_MOT_TAU": mot_tau, "ARC_REF_TAU": ref_tau, "ARC_DAMP": 1}
     for model in usable:
         plant = Plant.from_axis(model)
         p_gain = k_gain / (plant.b * model.inertia_kg_m2)

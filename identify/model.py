@@ -61,3 +61,4 @@ class LogSamples:
     airborne_source: str = "derived"   # "land_detector" | "derived"
     notes: tuple[str, ...] = ()        # what the reader found missing or assumed
     tilt_cos: np.ndarray | None = None         # (N,) cos(roll) cos(pitch), where the log has the attitude
+    rate_sp: np.ndarray | None = None          # (N, 3) the rate loop's setpoint, rad/s, where the log has it

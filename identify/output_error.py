@@ -46,7 +46,7 @@ import numpy as np
 from onboard.estimation.actuator_lag_from_rates import ActuatorLagFromRates, AxisFit
 from onboard.estimation.motor_lag import LagEstimate
 
-__all__ = ["output_error_curve", "output_error_fit"]
+__all__ = ["instrumental_curve", "output_error_curve", "output_error_fit"]
 
 STEPS = 64               # grid of the mixture fraction f between two candidates
 
@@ -129,8 +129,63 @@ def _best(w_j: np.ndarray, f: np.ndarray, w_mix: np.ndarray, candidates):
     return best
 
 
-def output_error_fit(a: ActuatorLagFromRates, gyroscopic: bool = False) -> tuple[AxisFit, AxisFit, AxisFit]:
-    """Per axis J, D, c, b and T as ``a.estimate()`` gives them, T chosen by eq. 5 (module docstring)."""
+def _regress_batch(qs: np.ndarray, qy: np.ndarray, qw: np.ndarray, q1: np.ndarray) -> np.ndarray:
+    """Residual sums of qs regressed on (y_b, qw, q1) for each column y_b of qy (K, B), all given as
+    coordinates in one orthonormal basis (sums of products are dot products of coordinates)."""
+    b = qy.shape[1]
+    a = np.empty((b, 3, 3))
+    a[:, 0, 0] = np.einsum("kb,kb->b", qy, qy)
+    a[:, 0, 1] = a[:, 1, 0] = qw @ qy
+    a[:, 0, 2] = a[:, 2, 0] = q1 @ qy
+    a[:, 1, 1] = qw @ qw
+    a[:, 1, 2] = a[:, 2, 1] = qw @ q1
+    a[:, 2, 2] = q1 @ q1
+    rhs = np.empty((b, 3))
+    rhs[:, 0] = qs @ qy
+    rhs[:, 1] = qs @ qw
+    rhs[:, 2] = qs @ q1
+    scale = np.maximum(np.abs(np.diagonal(a, axis1=1, axis2=2)).max(axis=1), 1e-300)
+    a = a + (1e-12 * scale)[:, None, None] * np.eye(3)
+    beta = np.linalg.solve(a, rhs[:, :, None])[:, :, 0]
+    return float(qs @ qs) - np.einsum("bi,bi->b", beta, rhs)
+
+
+def instrumental_curve(sfw: np.ndarray, fw: np.ndarray, targets: np.ndarray, instruments: np.ndarray,
+                       steps: int = STEPS):
+    """Eq. 5 with every signal projected on the instruments (two-stage least squares): the same
+    output error, with what the instruments do not explain taken out of both sides.
+
+    sfw, fw (M,): s F w and F w; targets (M, G): y_j per candidate; instruments (M, K): signals
+    that move with the manoeuvre and not with the sensor noise (the rate setpoint, filtered and
+    lagged; a constant is added). Why: the rate loop answers the gyro sample it is given, so the
+    noise of a logged command moves with the noise of the logged gyro; in eq. 5 that feedback
+    reads as a command the body answered at once, and the lag comes out short (a drawn hexa's
+    84 ms motors at 50 Hz: 40 ms). Projected, the noise is gone from both sides.
+
+    Returns (W_j (G,), (f grid, W(f) per interval), the instruments' R^2 on s F w)."""
+    m = len(sfw)
+    z = np.column_stack([instruments, np.ones(m)])
+    norms = np.sqrt(np.sum(z * z, axis=0))
+    norms[norms <= 0.0] = 1.0
+    q, _r = np.linalg.qr(z / norms)
+    qs, qw, q1 = q.T @ sfw, q.T @ fw, q.T @ np.ones(m)
+    qy = q.T @ targets
+    centred = float(np.sum((sfw - sfw.mean()) ** 2))
+    explained = float(qs @ qs) - float(qs @ q1) ** 2 / max(float(q1 @ q1), 1e-300)
+    strength = explained / centred if centred > 0.0 else 0.0
+    w_j = _regress_batch(qs, qy, qw, q1)
+    f = np.linspace(0.0, 1.0, steps + 1)
+    g = qy.shape[1]
+    mix = (qy[:, :-1, None] * (1.0 - f)[None, None, :] + qy[:, 1:, None] * f[None, None, :])   # (K, G-1, F)
+    w_mix = _regress_batch(qs, mix.reshape(qy.shape[0], -1), qw, q1).reshape(g - 1, len(f))
+    return w_j, (f, w_mix), strength
+
+
+def output_error_fit(a: ActuatorLagFromRates, gyroscopic: bool = False,
+                     curves=None) -> tuple[AxisFit, AxisFit, AxisFit]:
+    """Per axis J, D, c, b and T as ``a.estimate()`` gives them, T chosen by eq. 5 (module docstring);
+    ``curves[axis]`` (W_j, (f, W(f))), where given, replaces eq. 5 from the estimator's sums (the
+    instrumented curve of ``instrumental_curve``)."""
     h = a.dt * a.decimation
     cand = a.candidates
     out = []
@@ -143,7 +198,8 @@ def output_error_fit(a: ActuatorLagFromRates, gyroscopic: bool = False) -> tuple
                                LagEstimate(a.held[axis], math.inf, False, "no data on this axis", math.nan)))
             continue
         thetas, _vs, _cross = sol
-        w_j, (f, w_mix) = output_error_curve(a, axis, gyroscopic)
+        curve = curves[axis] if curves is not None else None
+        w_j, (f, w_mix) = curve if curve is not None else output_error_curve(a, axis, gyroscopic)
         ref = _best(w_j, f, w_mix, cand)
         fr, k = ref[5], ref[6]
         th = [(1.0 - fr) * x0 + fr * x1 for x0, x1 in zip(thetas[k], thetas[min(k + 1, len(cand) - 1)])]

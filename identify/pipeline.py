@@ -24,7 +24,7 @@ import numpy as np
 
 from identify.logs.common import MissingData, px4_geometry
 from identify.fit import G_DEFAULT, HoverFit, RatesFit, fit_hover_thrust, fit_hover_form, fit_mass, \
-    fit_motor_lag, fit_rates, kn_from_hover, resample
+    fit_motor_lag, fit_rates, hold_fraction, kn_from_hover, resample
 from identify.model import AxisModel, LogSamples
 from identify.segments import airborne_segments, refine_airborne
 from identify.verdict import axis_models, hover_verdict, suggestions
@@ -89,9 +89,16 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
         km = abs(s.parameters.get("CA_ROTOR0_KM", 0.05))
     if not np.isfinite(s.command).any():
         s = _command_from_motors(s, airframe, rotors, km)
+    else:
+        s = _achieved_where_saturated(s, airframe, rotors, km, notes)
     airborne = refine_airborne(s.t_s, s.thrust, s.accel, s.airborne) if np.isfinite(s.accel).any() else (
         s.airborne & (np.nan_to_num(s.thrust) > 0.0))
-    u = resample(s.t_s, s.gyro, s.command, airborne, s.rate_hz, s.thrust) if len(s.t_s) > 10 and s.rate_hz > 0 else None
+    loop_rate = _loop_rate_hz(s.parameters)
+    hold = hold_fraction(s.rate_hz, loop_rate)
+    if loop_rate is None and len(s.t_s) > 10:
+        notes.append("the loop rate is not in the log (IMU_GYRO_RATEMAX, SCHED_LOOP_RATE): its commands are "
+                     "taken as snapshots of a much faster loop")
+    u = resample(s.t_s, s.gyro, s.command, airborne, s.rate_hz, s.thrust, hold, s.rate_sp) if len(s.t_s) > 10 and s.rate_hz > 0 else None
     airborne_s = float(u.learn.sum() * u.dt_s) if u is not None else 0.0
     rates = fit_rates(u) if u is not None and airborne_s > 0.0 else None
     absolute_cmd = s.autopilot == "arc"
@@ -117,14 +124,22 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
         elif s.motors is not None and rotors is not None and np.isfinite(s.accel).any() \
                 and s.motors.shape[1] == len(rotors):
             mot = np.nan_to_num(s.motors)
+            torque_hold = hold
             if airframe is not None:
-                speeds2 = (mot * airframe.max_speed) ** 2
+                speeds = mot * airframe.max_speed
                 gains = _esc_gains(s, airframe, airborne)
                 if gains is not None:
                     # a motor reaches K_i of its command (or the autopilot divides K_i out of its
                     # outputs): each motor's thrust is kn (K_i u_i n_max)^2, K_i from its ESC speeds
-                    speeds2 = speeds2 * gains ** 2
+                    speeds = speeds * gains
                     notes.append("motor gains from the ESC speeds: " + ", ".join(f"{k:.3f}" for k in gains))
+                lag = _rates_lag(models)
+                if lag is not None:
+                    speeds = _rotor_speeds(s.t_s, speeds, lag, hold)
+                    torque_hold = 0.0       # the speeds are a smooth response now, not held commands
+                    notes.append(f"rotor speeds for the inertia: each output through a {1000 * lag:.1f} ms lag "
+                                 "(the rates' lag), then squared")
+                speeds2 = speeds ** 2
             else:
                 f = s.parameters.get("THR_MDL_FAC", 0.0)
                 speeds2 = (1.0 - f) * mot + f * mot * mot
@@ -134,7 +149,7 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
                 notes.append(f"kn not calibrated: {exc}")
             if kn is not None:
                 torque = (_torque_matrix(rotors, km) @ (kn * speeds2).T).T
-                ui = resample(s.t_s, s.gyro, torque, airborne, s.rate_hz, s.thrust)
+                ui = resample(s.t_s, s.gyro, torque, airborne, s.rate_hz, s.thrust, torque_hold, s.rate_sp)
                 inertia_fit = fit_rates(ui)
                 inertia_models = axis_models(inertia_fit, airborne_s, s.rate_hz, absolute=True)
                 inertia = _inertia_json(inertia_models, 1.0)
@@ -207,6 +222,46 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
     return Identification(result, models, rates, hover, inertia_fit)
 
 
+def _rates_lag(models) -> float | None:
+    """The median lag of the axes whose lag the rates identify, s; None when none does."""
+    lags = [m.time_constant_s for m in models if m.identified["lag"] and m.time_constant_s]
+    return float(np.median(lags)) if lags else None
+
+
+def _rotor_speeds(t_s: np.ndarray, commanded: np.ndarray, lag_s: float, hold: float) -> np.ndarray:
+    """Each rotor's speed from its commanded speed through a first-order lag (thesis sec. 3.4,
+    n' = (n_cmd - n) / T), the command held over each sample with ``hold`` of the next
+    (identify.fit.hold_fraction), integrated exactly per step.
+
+    Why the speed and not the torque: thrust and torque go as n^2, and a PT1 on n is not one on
+    n^2 once the rotors swing far from their hover speed. A drawn octocopter's yaw manoeuvre (four
+    rotors near 0.1, four near 0.85 of full speed) made a roll torque the linear model missed:
+    the true roll torque against a PT1 of the commanded torque, slope 0.82 and R^2 0.90; against
+    the speeds lagged and squared, 0.99 and 0.997."""
+    cmd = np.asarray(commanded, dtype=float)
+    nxt = np.vstack([cmd[1:], cmd[-1:]])
+    held = (1.0 - hold) * cmd + hold * nxt
+    dt = np.diff(t_s, prepend=t_s[0])
+    out = np.empty_like(held)
+    n = held[0].copy()
+    for k in range(len(held)):
+        if k:
+            a = -math.expm1(-dt[k] / lag_s) if dt[k] > 0 else 0.0
+            n = n + (held[k - 1] - n) * a
+        out[k] = n
+    return out
+
+
+def _loop_rate_hz(parameters: dict) -> float | None:
+    """The rate loop's rate: PX4's IMU_GYRO_RATEMAX (the rate controller runs on every gyro
+    sample), ArduPilot's SCHED_LOOP_RATE; None when the log has neither."""
+    for name in ("IMU_GYRO_RATEMAX", "SCHED_LOOP_RATE"):
+        v = parameters.get(name)
+        if isinstance(v, (int, float)) and math.isfinite(v) and v > 0:
+            return float(v)
+    return None
+
+
 def _esc_gains(s: LogSamples, airframe, airborne) -> np.ndarray | None:
     """Per motor, its mean ESC speed over its mean commanded speed (u max_speed) while airborne:
     the steady-state gain K_i (the lag does not change the means of a hover); None without ESC."""
@@ -221,23 +276,78 @@ def _esc_gains(s: LogSamples, airframe, airborne) -> np.ndarray | None:
     return s.esc_rad_s[have].mean(axis=0) / cmd
 
 
+SATURATION_MARGIN = 1e-3    # an output within this of 0 or 1 is at its limit
+
+
+def _thrust_fraction(s: LogSamples, airframe) -> np.ndarray:
+    """Each rotor's thrust as a fraction of its full thrust from the motor outputs: (u)^2 for an
+    ARC airframe (outputs are speed / max_speed), else the autopilot's thrust curve (1 - f) u + f u^2
+    (f = THR_MDL_FAC or MOT_THST_EXPO)."""
+    u = np.clip(np.nan_to_num(s.motors), 0.0, 1.0)
+    if airframe is not None:
+        return u * u
+    f = s.parameters.get("THR_MDL_FAC", s.parameters.get("MOT_THST_EXPO", 0.0))
+    return (1.0 - f) * u + f * u * u
+
+
+def _achieved_where_saturated(s: LogSamples, airframe, rotors, km, notes: list) -> LogSamples:
+    """The torque command replaced, where a motor output sits at its limit, by the torque of the
+    outputs: the rate loop's setpoint is what it asked for, the outputs what the allocation could
+    give, and past a limit the two part (a drawn octocopter's yaw manoeuvre asked for 5.7 times its
+    yaw authority; fitted to the setpoint the yaw effectiveness came out 83 % low, to the outputs
+    within 1 %). The outputs' torque (identify.authority's normalisation) is scaled to the setpoint
+    per axis on the samples where no motor is at a limit (a motor gain the autopilot divides out
+    makes them differ by a factor)."""
+    if s.motors is None or rotors is None or s.motors.shape[1] != len(rotors) or not np.isfinite(s.motors).any():
+        return s
+    from identify.authority import normalised_command
+
+    u = np.nan_to_num(s.motors, nan=0.5)
+    saturated = ((u <= SATURATION_MARGIN) | (u >= 1.0 - SATURATION_MARGIN)).any(axis=1) & s.airborne
+    if not saturated.any():
+        return s
+    free = s.airborne & ~saturated & np.isfinite(s.command).all(axis=1)
+    if free.sum() < 50:
+        return s
+    fraction = _thrust_fraction(s, airframe)
+    rebuilt = normalised_command(fraction, rotors, km)
+    command = s.command.copy()
+    ones = np.ones(int(free.sum()))
+    for a in range(3):
+        coef, *_ = np.linalg.lstsq(np.column_stack([rebuilt[free, a], ones]), s.command[free, a], rcond=None)
+        if np.all(np.isfinite(coef)) and coef[0] > 0.0:
+            command[saturated, a] = coef[0] * rebuilt[saturated, a] + coef[1]
+    thrust = s.thrust
+    ok = free & np.isfinite(s.thrust)
+    if ok.sum() >= 50:
+        # the collective too (the hover fit's thrust): a clipped motor gives less than was asked
+        collective = fraction.mean(axis=1)
+        coef, *_ = np.linalg.lstsq(np.column_stack([collective[ok], np.ones(int(ok.sum()))]), s.thrust[ok], rcond=None)
+        if np.all(np.isfinite(coef)) and coef[0] > 0.0:
+            thrust = np.where(saturated, coef[0] * collective + coef[1], s.thrust)
+    notes.append(f"{100.0 * saturated.sum() / max(int(s.airborne.sum()), 1):.0f} % of the airborne samples have a "
+                 "motor at its limit: the torque and thrust commands are taken from the motor outputs there")
+    return replace(s, command=command, thrust=thrust)
+
+
 def _command_from_motors(s: LogSamples, airframe, rotors, km) -> LogSamples:
-    """A log without a torque command: the torque of the motor outputs. With an airframe (outputs
-    are speed / max_speed) in N m, B kn (u n_max)^2; else per unit rotor thrust, B s(u) with the
-    autopilot's thrust curve s(u) = (1 - f) u + f u^2 (f = THR_MDL_FAC or MOT_THST_EXPO). The
-    collective command is the mean output."""
+    """A log without a torque command: the normalised torque command of the motor outputs, as
+    PX4's torque setpoint and ArduPilot's RATE.*Out normalise it (identify.authority): each rotor's
+    thrust as a fraction of its full thrust, (u)^2 for an ARC airframe (outputs are speed /
+    max_speed), else the autopilot's thrust curve (1 - f) u + f u^2 (f = THR_MDL_FAC or
+    MOT_THST_EXPO), through the geometry's torque rows over the torque authority. So the
+    effectiveness is per unit command, as from every other log, and the gain designs get the
+    plant they design for (the N m of B kn (u n_max)^2 gave a PX4 P per N m). The collective
+    command is the mean thrust fraction."""
+    from identify.authority import normalised_command
+
     if s.motors is None:
         raise MissingData("the log has neither a torque command nor motor outputs")
     if rotors is None or len(rotors) != s.motors.shape[1]:
         raise MissingData(f"the log has no torque command: it is rebuilt from its {s.motors.shape[1]} motor outputs "
                           "with the rotor geometry: give --airframe FILE with as many rotors")
-    u = np.nan_to_num(s.motors)
-    if airframe is not None:
-        per_rotor = airframe.kn * (u * airframe.max_speed) ** 2
-    else:
-        f = s.parameters.get("THR_MDL_FAC", s.parameters.get("MOT_THST_EXPO", 0.0))
-        per_rotor = (1.0 - f) * u + f * u * u
-    return replace(s, command=(_torque_matrix(rotors, km) @ per_rotor.T).T, thrust=u.mean(axis=1))
+    fraction = _thrust_fraction(s, airframe)
+    return replace(s, command=normalised_command(fraction, rotors, km), thrust=fraction.mean(axis=1))
 
 
 def _inertia_json(models: list[AxisModel], scale: float) -> dict | None:

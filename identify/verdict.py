@@ -9,8 +9,9 @@ Rules (docs/identify.md):
   estimator identifies T (its own rel. std and grid tests) and T is at least ``LAG_MIN_PERIODS``
   sample periods: a log's held command shifts the apparent lag by up to one period, which must
   stay below a third of T;
-* damping D / J: identified with the effectiveness when its interval excludes neither sign
-  (half-width below the value's magnitude), else reported with "not determined";
+* damping D / J: identified with the effectiveness when it is positive and its interval excludes
+  zero (half-width below the value), else reported with "not determined" or, negative, "not a
+  physical damping" (the gain designs then assume none);
 * hover thrust: at least ``MIN_AIRBORNE_S`` of level flight and an interval (the halves' spread
   or 1.96 sigma, the larger) at most ``HOVER_CI_MAX`` wide each side.
 """
@@ -91,8 +92,13 @@ def axis_models(fit: RatesFit | None, airborne_s: float, rate_hz: float, *, abso
             reasons["damping"] = reasons["bias"] = "the effectiveness is not identified"
         else:
             ident["bias"] = True
-            if half < abs(damping):
+            if half < abs(damping) and damping > 0.0:
                 ident["damping"] = True
+            elif half < abs(damping):
+                # rotor drag and the body's air resistance only ever damp the rates: a negative
+                # D is a misfit (closed-loop correlation, an unmodelled torque), never a plant
+                reasons["damping"] = (f"negative (D/J {damping:.2f} +- {half:.2f} 1/s): not a physical damping, "
+                                      "taken as none")
             else:
                 reasons["damping"] = f"not determined (D/J {damping:.2f} +- {half:.2f} 1/s)"
         if absolute:

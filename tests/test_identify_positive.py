@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 import identify_flight as flight  # tests/identify_flight.py (pytest puts tests/ on sys.path)
+from identify.authority import torque_authority
 from identify.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -98,10 +99,23 @@ def test_a_tlog_with_only_motor_outputs_and_esc_speeds(tmp_path, capsys):
     assert "give --airframe FILE" in capsys.readouterr().err
     assert main([str(path), "--airframe", str(vehicle), "--mass", str(flight.MASS), "--motor-gain", "1", "--json"]) == 0
     r = json.loads(capsys.readouterr().out)
-    # the command rebuilt in N m from the outputs: the effectiveness is 1 / J
-    for name, j in zip(("roll", "pitch", "yaw"), flight.INERTIA):
+    # the command rebuilt from the outputs and normalised as PX4's torque setpoint is (one unit the
+    # torque authority): the effectiveness is authority / J, as from a log with the setpoint
+    airframe = load_airframe(vehicle)
+    authority = torque_authority([r_[:2] for r_ in airframe.rotors], airframe.kn * airframe.max_speed ** 2, airframe.km)
+    for name, j, tau in zip(("roll", "pitch", "yaw"), flight.INERTIA, authority):
         assert r["axes"][name]["identified"]
-        assert r["axes"][name]["effectiveness"] == pytest.approx(1.0 / j, rel=0.03)
+        assert r["axes"][name]["effectiveness"] == pytest.approx(tau / j, rel=0.03)
+    # so PX4's gains are per unit command: the same P as designed from the true normalised model
+    # (a command in N m gave a P authority times too small, here 1 / 0.29 for roll)
+    from identify.gains import design_px4
+    from identify.model import AxisModel
+    ok = {"effectiveness": True, "lag": True, "damping": True, "bias": True, "inertia": True}
+    truth = [AxisModel(a, tau / j, flight.TIME_CONSTANT, None, d, 0.0, j, dict(ok), {}, 0.99)
+             for a, j, tau, d in zip(("roll", "pitch", "yaw"), flight.INERTIA, authority, flight.DAMPING)]
+    want, _ = design_px4(truth)
+    got = r["suggestions"]["px4"]["params"]
+    assert got["MC_ROLLRATE_P"] == pytest.approx(want["MC_ROLLRATE_P"], rel=0.1)
     assert r["mass"]["source"] == "ESC speeds" and r["mass"]["value"] == pytest.approx(flight.MASS, rel=0.02)
     mt = r["motor_time_constant"]
     assert mt["source"] == "ESC speeds" and mt["identified"]

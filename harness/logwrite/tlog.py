@@ -9,6 +9,8 @@ Each record is the 8-byte big-endian time in us since the epoch and one MAVLink 
   ATTITUDE_QUATERNION    q and the body rates
   ACTUATOR_CONTROL_TARGET group 0: controls[0..2] the normalised torque commands
                          (identify.authority), controls[3] the normalised thrust
+  ATTITUDE_TARGET        the rate setpoint (body rates, rad/s; type_mask ignores the attitude) and
+                         the normalised thrust
   SERVO_OUTPUT_RAW       servo1..8 PWM us = 1000 + 1000 n_cmd / n_max
   ESC_STATUS             rpm per rotor, four per message (index 0, 4), at the ESC telemetry's rate
                          (none without it)
@@ -76,6 +78,9 @@ def write_tlog(flight: FlightLog, path) -> int:
             controls = [float(torque[k, 0]), float(torque[k, 1]), float(torque[k, 2]), float(thrust[k]),
                         0.0, 0.0, 0.0, 0.0]
             send(mavlink.MAVLink_actuator_control_target_message(ts, 0, controls), ts)
+            sp = d["rate_sp"][k]
+            send(mavlink.MAVLink_attitude_target_message(boot_ms, 0x80, [1.0, 0.0, 0.0, 0.0], float(sp[0]),
+                                                         float(sp[1]), float(sp[2]), float(thrust[k])), ts)
             servos = [int(pwm[k, i]) if i < n else 0 for i in range(16)]
             send(mavlink.MAVLink_servo_output_raw_message(ts & 0xFFFFFFFF, 0, *servos), ts)
             for first in (range(0, n, 4) if esc_rows[k] else ()):

@@ -111,6 +111,7 @@ def read_dataflash(path: str | os.PathLike) -> LogSamples:
         return np.column_stack([r[n].astype(float)[sel] for n in names])
 
     gyro = col(rate, "R", "P", "Y") * _DEG
+    rate_sp = col(rate, "RDes", "PDes", "YDes") * _DEG if all(k in rate for k in ("RDes", "PDes", "YDes")) else None
     command = col(rate, "ROut", "POut", "YOut")
     thrust = col(rate, "AOut")[:, 0] if "AOut" in rate else np.full(len(t), np.nan)
 
@@ -168,7 +169,7 @@ def read_dataflash(path: str | os.PathLike) -> LogSamples:
     return LogSamples(t_s=t, gyro=gyro, command=command, thrust=thrust, motors=motors, esc_rad_s=esc, accel=accel,
                       airborne=airborne, parameters=params, rate_hz=median_rate(t), source="dataflash",
                       vehicle_type="multirotor", autopilot="ardupilot", hover_estimate=hover,
-                      airborne_source=source, notes=tuple(notes))
+                      airborne_source=source, notes=tuple(notes), rate_sp=rate_sp)
 
 
 def _motor_count(params) -> int:

@@ -9,7 +9,8 @@ Units: HIGHRES_IMU rad/s and m/s^2; SCALED_IMU and ArduPilot's RAW_IMU mrad/s an
 ATTITUDE_QUATERNION / ATTITUDE rad/s (the filtered rates the rate loop uses); SERVO_OUTPUT_RAW
 PWM us, normalised with the autopilot's PWM range (PWM_MAIN_MIN/MAX, MOT_PWM_MIN/MAX, else
 1000-2000 us); ACTUATOR_OUTPUT_STATUS as sent; ESC_STATUS rpm; EXTENDED_SYS_STATE's landed_state;
-ATTITUDE_TARGET's thrust 0..1; ACTUATOR_CONTROL_TARGET group 0 the normalised torque and thrust.
+ATTITUDE_TARGET's thrust 0..1 and body rates (the rate setpoint, rad/s; ARC_RATE_LOOP's rate_des);
+ACTUATOR_CONTROL_TARGET group 0 the normalised torque and thrust.
 
 The rate controller's command: ARC_RATE_LOOP (ARC's torque in N m), else ACTUATOR_CONTROL_TARGET
 (PX4 up to 1.13), else rebuilt from the motor outputs with a rotor model (identify.authority:
@@ -46,7 +47,7 @@ def _servos(m):
 
 # kind -> extractor of the columns kept (floats, fixed width)
 FIELDS: dict[str, Callable] = {
-    "ARC_RATE_LOOP": lambda m: list(m.rate_meas) + list(m.torque) + [m.thrust],
+    "ARC_RATE_LOOP": lambda m: list(m.rate_meas) + list(m.torque) + [m.thrust] + list(m.rate_des),
     "ACTUATOR_CONTROL_TARGET": lambda m: [m.group_mlx] + list(m.controls[:4]),
     "HIGHRES_IMU": lambda m: [m.xgyro, m.ygyro, m.zgyro, m.xacc, m.yacc, m.zacc],
     "SCALED_IMU": lambda m: [m.xgyro, m.ygyro, m.zgyro, m.xacc, m.yacc, m.zacc],
@@ -57,11 +58,11 @@ FIELDS: dict[str, Callable] = {
     "ACTUATOR_OUTPUT_STATUS": lambda m: list(m.actuator[:8]) + [m.active],
     "ESC_STATUS": lambda m: list(m.rpm) + [m.index],
     "EXTENDED_SYS_STATE": lambda m: [m.landed_state],
-    "ATTITUDE_TARGET": lambda m: [m.thrust],
+    "ATTITUDE_TARGET": lambda m: [m.thrust, m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate],
 }
-WIDTH = {"ARC_RATE_LOOP": 7, "ACTUATOR_CONTROL_TARGET": 5, "HIGHRES_IMU": 6, "SCALED_IMU": 6, "RAW_IMU": 6,
+WIDTH = {"ARC_RATE_LOOP": 10, "ACTUATOR_CONTROL_TARGET": 5, "HIGHRES_IMU": 6, "SCALED_IMU": 6, "RAW_IMU": 6,
          "ATTITUDE_QUATERNION": 7, "ATTITUDE": 5, "SERVO_OUTPUT_RAW": 8, "ACTUATOR_OUTPUT_STATUS": 9,
-         "ESC_STATUS": 5, "EXTENDED_SYS_STATE": 1, "ATTITUDE_TARGET": 1}
+         "ESC_STATUS": 5, "EXTENDED_SYS_STATE": 1, "ATTITUDE_TARGET": 4}
 
 Stream = dict      # kind -> (boot_s (N,), values (N, WIDTH[kind])), boot_s increasing
 
@@ -150,10 +151,12 @@ def samples_from_messages(stream: Stream, heartbeats: np.ndarray, pairs: np.ndar
             motors_t, motors_v = ta, ao[:, :n]
 
     gyro = None
+    rate_sp = None
     if "ARC_RATE_LOOP" in stream and len(stream["ARC_RATE_LOOP"][0]):
         autopilot = "arc"
         t, rl = stream["ARC_RATE_LOOP"]
         gyro, command, thrust = rl[:, 0:3], rl[:, 3:6], rl[:, 6]
+        rate_sp = rl[:, 7:10]
         notes.append("ARC telemetry: the command is the torque in N m and the thrust in N")
     elif series("ACTUATOR_CONTROL_TARGET")[0] is not None:
         t, c = stream["ACTUATOR_CONTROL_TARGET"]
@@ -183,6 +186,8 @@ def samples_from_messages(stream: Stream, heartbeats: np.ndarray, pairs: np.ndar
     tt, target = series("ATTITUDE_TARGET")
     if autopilot != "arc" and tt is not None and len(tt) >= 2 and "ACTUATOR_CONTROL_TARGET" not in stream:
         thrust = interp_columns(tt, target[:, 0], t)
+    if rate_sp is None and tt is not None and len(tt) >= 2 and target.shape[1] >= 4:
+        rate_sp = interp_columns(tt, target[:, 1:4], t)
 
     # accelerometer and gyro: the IMU message there is; the gyro from the attitude rates when those
     # come at least as often (PX4's ATTITUDE_QUATERNION carries the rates its rate loop uses)
@@ -251,4 +256,4 @@ def samples_from_messages(stream: Stream, heartbeats: np.ndarray, pairs: np.ndar
     return LogSamples(t_s=t - t[0], gyro=gyro, command=command, thrust=thrust, motors=motors, esc_rad_s=esc,
                       accel=accel, airborne=airborne, parameters=params, rate_hz=median_rate(t), source=source,
                       vehicle_type="multirotor", autopilot=autopilot, hover_estimate=None,
-                      airborne_source=airborne_source, notes=tuple(notes), tilt_cos=tilt)
+                      airborne_source=airborne_source, notes=tuple(notes), tilt_cos=tilt, rate_sp=rate_sp)

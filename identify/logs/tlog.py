@@ -106,7 +106,14 @@ def read_tlog(path: str | os.PathLike) -> LogSamples:
         v = np.array([extract(m) for _, m in items], dtype=float).reshape(len(items), WIDTH[kind])
         order = np.argsort(t, kind="stable")
         t, v = t[order], v[order]
-        keep = np.concatenate(([True], np.diff(t) > 0.0))
+        if kind == "ESC_STATUS":
+            # four rotors a message: the messages of one report share its time, one per index
+            # (0, 4, ...); a repeat is the same index at the same time (a link's duplicate)
+            seen = set()
+            keep = np.array([not ((b, int(i)) in seen or seen.add((b, int(i)))) for b, i in zip(t, v[:, 4])],
+                            dtype=bool)
+        else:
+            keep = np.concatenate(([True], np.diff(t) > 0.0))
         stream[kind] = (t[keep], v[keep])
     hb = np.array([(h[0], h[1], h[2], h[3]) for h in heartbeats], dtype=float).reshape(-1, 4)
     return samples_from_messages(stream, hb, pairs_arr, params=params, source="tlog", notes=notes, where=str(path))

@@ -6,7 +6,7 @@ answered). The gyro is ``vehicle_angular_velocity`` (the rates the controller sa
 filters) or ``sensor_combined``; the accelerometer ``sensor_combined``; the motors
 ``actuator_motors`` (0..1) or ``actuator_outputs`` (PWM, scaled by PWM_MAIN_MIN/MAX); the ESC
 speeds ``esc_status`` (RPM); the land detector ``vehicle_land_detected`` (or, without it, the
-arming state of ``vehicle_status``).
+arming state of ``vehicle_status``); the rate setpoint ``vehicle_rates_setpoint``.
 """
 
 from __future__ import annotations
@@ -32,7 +32,8 @@ _MAV_TYPE_NAME = {1: "fixed_wing", 10: "rover", 11: "boat", 12: "submarine", 19:
 _US = 1e-6
 TOPICS = ["vehicle_torque_setpoint", "actuator_controls_0", "vehicle_thrust_setpoint", "vehicle_angular_velocity",
           "sensor_combined", "vehicle_acceleration", "actuator_motors", "actuator_outputs", "esc_status",
-          "vehicle_land_detected", "vehicle_status", "hover_thrust_estimate", "vehicle_local_position"]
+          "vehicle_land_detected", "vehicle_status", "hover_thrust_estimate", "vehicle_local_position",
+          "vehicle_rates_setpoint"]
 _RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 
 
@@ -181,8 +182,16 @@ def read_ulog(path: str | os.PathLike) -> LogSamples:
         if valid.any():
             hover = hold(_times(hte, t0)[valid], hte.data["hover_thrust"][valid].astype(float), t)
 
+    rate_sp = None
+    rs = _topic(ulog, "vehicle_rates_setpoint")
+    if rs is not None and len(rs.data["timestamp"]) >= 2 and all(k in rs.data for k in ("roll", "pitch", "yaw")):
+        trs = (rs.data["timestamp"].astype(np.int64) - t0) * _US
+        order = np.argsort(trs, kind="stable")
+        rate_sp = interp_columns(trs[order], np.column_stack([rs.data[k].astype(float)[order]
+                                                              for k in ("roll", "pitch", "yaw")]), t)
+
     return LogSamples(t_s=t, gyro=gyro, command=command, thrust=thrust, motors=motors, esc_rad_s=esc,
                       accel=accel, airborne=airborne, parameters=params, rate_hz=median_rate(t),
                       source="ulog", vehicle_type=vehicle if vehicle != "unknown" else "multirotor",
                       autopilot="px4", hover_estimate=hover, airborne_source=airborne_source,
-                      notes=tuple(notes))
+                      notes=tuple(notes), rate_sp=rate_sp)
