@@ -126,13 +126,16 @@ class RatesFit:
     """The full fit, the two half fits, held-out R^2 and 95 % intervals per axis."""
     full: tuple[AxisFitResult, ...]
     halves: tuple[tuple[AxisFitResult, ...], tuple[AxisFitResult, ...]]
-    r2_heldout: tuple[tuple[float, float], ...]     # per axis: (fit 1st -> predict 2nd, fit 2nd -> 1st)
+    r2_heldout: tuple[tuple[float, float], ...]     # per axis: (fit 1st -> predict 2nd, fit 2nd -> 1st),
+    #                                                 over the samples where the axis moves (``_excited``)
     ci_inertia: tuple[tuple[float, float], ...]
     ci_damping: tuple[tuple[float, float], ...]     # of D (command units per rad/s)
     learn_s: float
     bandwidth_hz: float
     series: dict                                    # for plots: t, measured and predicted s F w per axis
     couplings: tuple = ()    # per axis: torque per unit (thrust, roll, pitch, yaw command) besides its own
+    r2_heldout_all: tuple = ()   # per axis, as r2_heldout over every airborne sample, the hovers too
+    excited_s: tuple = ()        # per axis, s of airborne time where the axis moves (``_excited``)
 
 
 def _estimator(dt: float, bandwidth_hz: float) -> ActuatorLagFromRates:
@@ -206,6 +209,33 @@ def _pt1(x: np.ndarray, tau: float, dt: float) -> np.ndarray:
     return np.array(out)
 
 
+EXCITED_WINDOW_S = 0.5   # the running RMS of s F w that tells a manoeuvre from a hover
+EXCITED_FACTOR = 3.0     # ... above this times its hover level (the 20th percentile over the airborne time)
+MIN_EXCITED_S = 2.0      # with less moving time than this, R^2 over every airborne sample
+
+
+def _excited(sfw: np.ndarray, learn: np.ndarray, dt: float) -> np.ndarray:
+    """The airborne samples where the axis moves: its filtered angular acceleration's running RMS
+    (EXCITED_WINDOW_S) at least EXCITED_FACTOR times its hover level.
+
+    Why the held-out R^2 is taken there: in a hover the rate loop answers the gyro's noise, and a
+    log kept at a fraction of the loop's rate holds that answer's snapshots, in which the noise of
+    the unlogged loop steps is folded into the band the model predicts. The body answered the
+    loop's steps, not the snapshots: there the prediction is noise against noise whatever the model
+    (a drawn octocopter with 10 ms motors and 0.012 rad/s of gyro noise, 250 Hz log of a 1 kHz
+    loop: R^2 0.45 over the whole flight, the manoeuvres themselves predicted to within a few %)."""
+    if not learn.any():
+        return np.zeros(len(sfw), dtype=bool)
+    n = max(1, int(round(EXCITED_WINDOW_S / dt)))
+    c = np.concatenate(([0.0], np.cumsum(np.where(learn, sfw * sfw, 0.0))))
+    k = np.concatenate(([0], np.cumsum(learn.astype(np.int64))))
+    lo = np.clip(np.arange(len(sfw)) - n // 2, 0, len(sfw))
+    hi = np.clip(lo + n, 0, len(sfw))
+    rms = np.sqrt((c[hi] - c[lo]) / np.maximum(k[hi] - k[lo], 1))
+    floor = float(np.percentile(rms[learn], 20.0))
+    return learn & (rms >= EXCITED_FACTOR * floor) if floor > 0.0 else learn.copy()
+
+
 def _r2(measured: np.ndarray, predicted: np.ndarray) -> float:
     if len(measured) < 10:
         return math.nan
@@ -213,17 +243,27 @@ def _r2(measured: np.ndarray, predicted: np.ndarray) -> float:
     return 1.0 - float(np.sum((measured - predicted) ** 2)) / ss if ss > 0.0 else math.nan
 
 
+LAG_HALVES_AGREE = 0.3   # the halves' lags within this fraction of their mean
+
+
 def _mean_fit(h0: AxisFitResult, h1: AxisFitResult) -> AxisFitResult:
     """The reported fit: the mean of the two halves' fits. Each half is fitted for the held-out
     check anyway; a third pass over all samples would cost half as much again (13.6 s against
     9 s for ten airborne minutes at 250 Hz) and, the halves interleaving in 2 s blocks, has the
-    same information. The lag is identified only when both halves identify it."""
+    same information. The lag is identified only when both halves identify it and agree within
+    LAG_HALVES_AGREE of their mean: each half's curvature says how well its own samples fix T, not
+    whether a misfit moved it (a drawn hexa's pitch at 50 Hz: 49 and 102 ms, each "identified")."""
     def mean(a: float, b: float) -> float:
         return 0.5 * (a + b)
     ok = h0.lag_identified and h1.lag_identified
     reason = "" if ok else (h0.lag_reason or h1.lag_reason)
     if not ok and h0.lag_identified != h1.lag_identified:
         reason = f"identified in one half of the airborne time only ({reason})"
+    t0, t1 = h0.time_constant_s, h1.time_constant_s
+    if ok and not abs(t0 - t1) <= LAG_HALVES_AGREE * mean(t0, t1):
+        ok = False
+        reason = (f"the two halves of the airborne time disagree ({1000 * t0:.0f} and {1000 * t1:.0f} ms): "
+                  "the log does not fix the lag")
     return AxisFitResult(mean(h0.inertia, h1.inertia), mean(h0.damping, h1.damping), mean(h0.bias, h1.bias),
                          mean(h0.time_constant_s, h1.time_constant_s), ok, reason,
                          max(h0.lag_rel_std, h1.lag_rel_std) / math.sqrt(2.0), mean(h0.best_fit_s, h1.best_fit_s))
@@ -309,10 +349,7 @@ def _significant(phi: np.ndarray, residual: np.ndarray, column: int, value: floa
     n = len(residual)
     if n <= phi.shape[1] or not math.isfinite(value):
         return False
-    try:
-        cov = np.linalg.inv(phi.T @ phi)
-    except np.linalg.LinAlgError:
-        return False
+    cov = np.linalg.pinv(phi.T @ phi)          # a column of zeros (an axis never commanded) has no error
     s2 = float(residual @ residual) / (n - phi.shape[1]) * (n / max(n_eff, 1.0))
     se = math.sqrt(max(cov[column, column] * s2, 0.0))
     return se > 0.0 and abs(value) >= COUPLING_T_MIN * se
@@ -401,7 +438,7 @@ def fit_rates(u: Uniform) -> RatesFit:
               _run(replace(u, command=commands[1]), second, bw, curves[1]))
     full = tuple(_mean_fit(h0, h1) for h0, h1 in zip(*halves))
     c_full = 0.5 * (c_halves[0] + c_halves[1])
-    r2s, ci_j, ci_d = [], [], []
+    r2s, r2_all, excited_s, ci_j, ci_d = [], [], [], [], []
     series = {"t": u.t_s, "measured": [], "predicted": [], "mask_first": first, "mask_second": second}
     n_eff = max(1.0, total * lam / 4.0)
     for a in range(3):
@@ -418,7 +455,14 @@ def fit_rates(u: Uniform) -> RatesFit:
 
         p_second = predict(halves[0][a], c_halves[0])      # fitted on the first half
         p_first = predict(halves[1][a], c_halves[1])
-        r2s.append((_r2(sfw[second], p_second[second]), _r2(sfw[first], p_first[first])))
+        moving = _excited(sfw, u.learn, dt)
+        r2_all.append((_r2(sfw[second], p_second[second]), _r2(sfw[first], p_first[first])))
+        excited_s.append(float(moving.sum() * dt))
+        if moving.sum() * dt >= MIN_EXCITED_S:
+            r2s.append((_r2(sfw[second & moving], p_second[second & moving]),
+                        _r2(sfw[first & moving], p_first[first & moving])))
+        else:
+            r2s.append(r2_all[-1])
         pred = np.where(second, p_second, p_first)
         series["measured"].append(sfw)
         series["predicted"].append(pred)
@@ -440,7 +484,7 @@ def fit_rates(u: Uniform) -> RatesFit:
         ci_j.append((f.inertia - Z95 * sj, f.inertia + Z95 * sj))
         ci_d.append((f.damping - Z95 * sd, f.damping + Z95 * sd))
     return RatesFit(full, halves, tuple(r2s), tuple(ci_j), tuple(ci_d), total, bw, series,
-                    tuple(tuple(float(v) for v in row) for row in c_full))
+                    tuple(tuple(float(v) for v in row) for row in c_full), tuple(r2_all), tuple(excited_s))
 
 
 @dataclass(frozen=True)

@@ -34,8 +34,10 @@ class AxisModel:
     inertia_kg_m2: float | None        # absolute inertia, only with the geometry and the rotor constant
     identified: dict[str, bool]        # per quantity: "effectiveness", "lag", "damping", "bias", "inertia"
     reasons: dict[str, str]            # why a quantity is not identified ("" when it is)
-    r2_heldout: float | None           # held-out R^2 (the worse of the two halves), None if not computed
+    r2_heldout: float | None           # held-out R^2 (the worse of the two halves) where the axis moves
     ci: dict[str, tuple[float, float]] = field(default_factory=dict)   # 95 % interval per quantity
+    r2_heldout_all: float | None = None   # the same over every airborne sample, the hovers too
+    excited_s: float | None = None        # s of airborne time where the axis moves
 
 
 @dataclass(frozen=True)

@@ -67,6 +67,8 @@ def _axis_json(m: AxisModel) -> dict:
         "damping": _num(m.damping_per_s),
         "bias": _num(m.bias),
         "r2_holdout": _num(m.r2_heldout, 4),
+        "r2_holdout_all": _num(m.r2_heldout_all, 4),
+        "excited_s": _num(m.excited_s, 4),
         "identified": m.identified["effectiveness"],
         "reason": m.reasons["effectiveness"],
         "lag_identified": m.identified["lag"],
@@ -102,15 +104,16 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
     airborne_s = float(u.learn.sum() * u.dt_s) if u is not None else 0.0
     rates = fit_rates(u) if u is not None and airborne_s > 0.0 else None
     absolute_cmd = s.autopilot == "arc"
+    models = axis_models(rates, airborne_s, s.rate_hz, absolute=False)
     # hover thrust: specific-force form where there is an accelerometer, hover form otherwise
     hover = None
     if airborne_s > 0.0:
         if np.isfinite(s.accel).any():
-            hover = fit_hover_thrust(s.t_s, s.thrust, s.accel, airborne, dt, g)
+            thrust = _lagged_collective(s, airframe, models, airborne, hold, notes)
+            hover = fit_hover_thrust(s.t_s, thrust, s.accel, airborne, dt, g)
         elif s.tilt_cos is not None:
             hover = fit_hover_form(s.t_s, s.thrust, s.tilt_cos, airborne, dt, g)
     hv = hover_verdict(hover, airborne_s)
-    models = axis_models(rates, airborne_s, s.rate_hz, absolute=False)
 
     inertia = kn = mass_est = motor_tau = None
     inertia_fit = inertia_models = None
@@ -177,7 +180,8 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
                             "reason": "" if math.isfinite(mf.value) and half <= 0.05 * mf.value
                             else "the halves disagree by more than 10 %"}
         if s.esc_rad_s is not None and s.motors is not None and s.esc_rad_s.shape[1] == s.motors.shape[1]:
-            ml = fit_motor_lag(s.motors, s.esc_rad_s, airframe.max_speed, airborne, dt)
+            held = (1.0 - hold) * s.motors + hold * np.vstack([s.motors[1:], s.motors[-1:]])
+            ml = fit_motor_lag(held, s.esc_rad_s, airframe.max_speed, airborne, dt)
             v = ml.vehicle
             motor_tau = {"value": _num(v.time_constant if v.identified else v.best_fit), "identified": v.identified,
                          "rel_std": _num(v.rel_std), "reason": v.reason, "source": "ESC speeds"}
@@ -220,6 +224,30 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
         "next_time": suggestions(s.autopilot, models, hv, s.rate_hz),
     }
     return Identification(result, models, rates, hover, inertia_fit)
+
+
+def _lagged_collective(s: LogSamples, airframe, models, airborne: np.ndarray, hold: float, notes: list) -> np.ndarray:
+    """The collective thrust the specific force answers: with an ARC airframe and the motor
+    outputs, the mean of each rotor's speed through the rates' lag, squared (``_rotor_speeds``),
+    mapped onto the logged collective command where no motor is at a limit; else the logged
+    command. The thrust lags the command, and goes as n^2: when a manoeuvre swings the rotors far
+    apart (a drawn octocopter's yaw manoeuvre, half its rotors near 0.1 and half near 0.85 of full
+    speed) the commanded collective is not the thrust (its hover thrust came out 3 % high)."""
+    lag = _rates_lag(models)
+    if (airframe is None or lag is None or s.motors is None or s.motors.shape[1] != airframe.n_rotors
+            or not np.isfinite(s.thrust).any()):
+        return s.thrust
+    u = np.clip(np.nan_to_num(s.motors), 0.0, 1.0)
+    collective = np.mean(_rotor_speeds(s.t_s, u, lag, hold) ** 2, axis=1)
+    free = airborne & np.isfinite(s.thrust) & ~((u <= SATURATION_MARGIN) | (u >= 1.0 - SATURATION_MARGIN)).any(axis=1)
+    if free.sum() < 50:
+        return s.thrust
+    coef, *_ = np.linalg.lstsq(np.column_stack([collective[free], np.ones(int(free.sum()))]), s.thrust[free],
+                               rcond=None)
+    if not (np.all(np.isfinite(coef)) and coef[0] > 0.0):
+        return s.thrust
+    notes.append("hover thrust: the collective of the rotor speeds through the rates' lag, squared")
+    return coef[0] * collective + coef[1]
 
 
 def _rates_lag(models) -> float | None:

@@ -6,9 +6,11 @@ Rules (docs/identify.md):
   ``MIN_AIRBORNE_S``, J > 0, the held-out R^2 (both ways, the worse) is at least ``R2_MIN`` and the
   95 % interval's half-width is at most ``CI_REL_MAX`` of the value;
 * lag (time constant, with any loop delay absorbed): identified when the effectiveness is, the
-  estimator identifies T (its own rel. std and grid tests) and T is at least ``LAG_MIN_PERIODS``
-  sample periods: a log's held command shifts the apparent lag by up to one period, which must
-  stay below a third of T;
+  estimator identifies T (its own rel. std and grid tests) in both halves of the airborne time,
+  the halves agree (identify.fit), and T is at least ``LAG_MIN_PERIODS`` sample periods: a log's
+  command is a snapshot held over the period, corrected by the share of the next snapshot the loop
+  rate gives (identify.fit.hold_fraction); without the loop rate in the log that share is known to
+  a quarter of a period, which must stay below an eighth of T;
 * damping D / J: identified with the effectiveness when it is positive and its interval excludes
   zero (half-width below the value), else reported with "not determined" or, negative, "not a
   physical damping" (the gain designs then assume none);
@@ -29,7 +31,7 @@ __all__ = ["CI_REL_MAX", "HOVER_CI_MAX", "LAG_MIN_PERIODS", "MIN_AIRBORNE_S", "R
 MIN_AIRBORNE_S = 4.0
 R2_MIN = 0.6
 CI_REL_MAX = 0.2
-LAG_MIN_PERIODS = 3.0
+LAG_MIN_PERIODS = 2.0
 HOVER_CI_MAX = 0.02
 
 
@@ -117,10 +119,13 @@ def axis_models(fit: RatesFit | None, airborne_s: float, rate_hz: float, *, abso
                 ci["inertia"] = (j_lo, j_hi)
         if math.isfinite(t_fit) and f.lag_rel_std < math.inf:
             ci["lag"] = (t_fit * (1 - 1.96 * f.lag_rel_std), t_fit * (1 + 1.96 * f.lag_rel_std))
+        r2_all = (min(fit.r2_heldout_all[a]) if fit.r2_heldout_all and all(map(math.isfinite, fit.r2_heldout_all[a]))
+                  else None)
         out.append(AxisModel(name, eff, t_fit if ident["lag"] else None, None,
                              damping if eff is not None else None, bias if eff is not None else None,
                              f.inertia if absolute and ident["inertia"] else None, ident, reasons,
-                             r2 if math.isfinite(r2) else None, ci))
+                             r2 if math.isfinite(r2) else None, ci, r2_all,
+                             fit.excited_s[a] if fit.excited_s else None))
     return out
 
 

@@ -43,17 +43,23 @@ def test_compare_fails_what_is_off_target():
     assert compare({**good, "log": {"format": "dataflash"},
                     "hover_thrust": {"value": 0.402 ** 0.5, "identified": True}}, truth, 250.0)["checks"]["hover"]
     assert compare(good, truth, 50.0)["passed"]
+    # at 50 Hz a lag is either not reported or within 30 % of the motor T: 50 ms for 50 passes, 70 fails
     seen = {**good, "axes": {**good["axes"], "roll": {**axis, "lag_identified": True, "lag_s": 0.05}}}
-    assert not compare(seen, truth, 50.0)["checks"]["lag_not_identifiable"]
+    assert compare(seen, truth, 50.0)["checks"]["lag"] and not compare(seen, truth, 50.0)["lag_not_identifiable"]
+    wrong = {**good, "axes": {**good["axes"], "roll": {**axis, "lag_identified": True, "lag_s": 0.07}}}
+    assert not compare(wrong, truth, 50.0)["checks"]["lag"]
     assert not compare(good, {**truth, "effectiveness": [100.0, 100.0, 11.7]}, 50.0)["passed"]
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("index", [ESC_INDEX])  # the drawn vehicles without ESC: docs/identify.md
+# vehicle 0 (a quad_plus with ESC telemetry) and vehicle 1 (a quad_x without, whose roll and pitch
+# were the failure a held logged command, the equation error's lag and an unmodelled thrust torque
+# made: held-out R^2 0.71, inertia -58 %); the others: docs/identify.md
+@pytest.mark.parametrize("index", [ESC_INDEX, 1])
 def test_a_drawn_vehicle_is_identified_from_a_250_hz_ulog_and_a_50_hz_dataflash_log(tmp_path, index):
     row = run_vehicle(SEED, index, tmp_path, logs=((250.0, ".ulg"), (50.0, ".bin")))
     ulg, bin50 = row["logs"]
     assert ulg["checks"] == {"inertia": True, "motor_tau": True, "hover": True, "mass": True, "r2": True}, ulg
-    assert bin50["checks"] == {"effectiveness": True, "lag_not_identifiable": True}, bin50
+    assert bin50["checks"] == {"effectiveness": True, "lag": True}, bin50
     # ESC telemetry gives the motor T from the rotor speeds; without it only the rates tell it
     assert ulg["motor_tau_source"] == ("ESC speeds" if row["truth"]["esc"] else "rates (motor lag plus loop delays)")

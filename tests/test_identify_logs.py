@@ -51,8 +51,10 @@ def test_px4_sitl_effectiveness_and_lag_not_identifiable_with_reasons(events_res
     r = events_result
     for name in ("roll", "pitch", "yaw"):
         a = r["axes"][name]
-        assert a["identified"] is False and "held-out fit fails" in a["reason"]
-        assert a["r2_holdout"] < 0.6
+        # a hover: the rate loop answering noise; either the fit's sign or its held-out check says so
+        assert a["identified"] is False
+        assert "held-out fit fails" in a["reason"] or "not excited" in a["reason"], a["reason"]
+        assert a["r2_holdout"] is None or a["r2_holdout"] < 0.6
         assert a["lag_identified"] is False and a["lag_reason"] and a["lag_s"] is None
     assert r["inertia"] is None and r["mass"] is None
     assert any("SDLOG_PROFILE" in s for s in r["next_time"])
@@ -147,8 +149,10 @@ def test_ground_contact_at_the_segment_ends_is_trimmed():
     accel = np.column_stack([np.zeros_like(t), np.zeros_like(t), -fz])
     a = refine_airborne(t, thrust, accel, np.ones_like(t, dtype=bool), edge_s=0.0)
     on = t[a]
-    # a thrust below 85 % of hover with f_z = g is held by the ground: 1.625 s < kept < 8.375 s
-    assert 1.6 <= on[0] <= 1.9 and 8.1 <= on[-1] <= 8.4
+    # f_z = g while the thrust could not hold the vehicle is the ground's: below 85 % of hover
+    # surely (1.625 s, 8.375 s), and up to the hover where the specific force exceeds the
+    # thrust's by more than 0.03 g (1.925 s, 8.075 s; the 0.1 s mean of f_z blurs it by 0.05 s)
+    assert 1.88 <= on[0] <= 1.97 and 8.03 <= on[-1] <= 8.12
     # without the trim the ground samples are kept
     assert a.sum() < len(t) - 100
 

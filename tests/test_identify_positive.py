@@ -35,7 +35,9 @@ def test_250_hz_log_gives_effectiveness_lag_damping_and_hover(tmp_path, capsys, 
         lo, hi = a["effectiveness_ci"]
         assert lo < a["effectiveness"] < hi and (hi - lo) < 0.1 * b
         assert a["r2_holdout"] >= 0.9
-        assert a["lag_identified"] and a["lag_s"] == pytest.approx(flight.TIME_CONSTANT, rel=0.3)
+        # the lag itself, not shortened by the held snapshot (half a 4 ms period: 27.6 ms) or pulled
+        # long by the snapshot noise in the equation error
+        assert a["lag_identified"] and a["lag_s"] == pytest.approx(flight.TIME_CONSTANT, rel=0.07)
         assert a["damping"] == pytest.approx(d, rel=0.2)
     assert r["hover_thrust"]["identified"]
     assert r["hover_thrust"]["value"] == pytest.approx(flight.HOVER, rel=0.01)
@@ -79,8 +81,13 @@ def test_with_the_airframe_and_the_mass_the_inertia_in_kg_m2(tmp_path, capsys):
     vehicle = ROOT / "sim" / "vehicles" / "hummingbird.toml"
     path = tmp_path / "motors.tlog"
     flight.write_tlog(path, 250.0, SECONDS, airframe=load_airframe(vehicle))
-    assert main([str(path), "--airframe", str(vehicle), "--mass", str(flight.MASS), "--motor-gain", "1", "--json"]) == 0
+    out = tmp_path / "out"
+    assert main([str(path), "--airframe", str(vehicle), "--mass", str(flight.MASS), "--motor-gain", "1", "--json",
+                 "--out", str(out)]) == 0
     r = json.loads(capsys.readouterr().out)
+    # --out plots the inertia fit (torque of the motor outputs) beside the rates fit
+    for png in ("angular_acceleration_heldout.png", "inertia_heldout.png", "hover_thrust.png"):
+        assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     for got, want, ci in zip(r["inertia"]["value"], flight.INERTIA, r["inertia"]["ci"]):
         assert got == pytest.approx(want, rel=0.05) and ci[0] < got < ci[1]
     # kn calibrated from the mass; the mass back from the airframe's kn and the commanded speeds

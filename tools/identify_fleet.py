@@ -1,6 +1,7 @@
 """arc-identify on drawn fleet vehicles: fly, record in every format, identify, compare with the truth.
 
     python -m tools.identify_fleet --seed 1 --count 10 [--first 0] [--duration S] [--keep DIR] [--json FILE]
+    python -m tools.identify_fleet --shipped hummingbird,hexa [--json FILE]
 
 Each vehicle ``index`` of the fleet of ``seed`` (harness/fleet/draw.py) is written as a vehicle file,
 flown once in process (``hover``, noise seed 1000 seed + index, as ``arc-scenario fleet`` flies it),
@@ -10,12 +11,18 @@ VEHICLE --mass M`` does (identify.pipeline.identify_samples) and compared with w
 
   250 Hz: inertia within 5 % per axis, the motor time constant within 30 %, the hover thrust within
           1 %, the mass (from the airframe's kn) within 2 %, the held-out R^2 >= 0.9 on every axis;
-   50 Hz: the effectiveness within 10 % per axis, the lag reported not identifiable on every axis.
+   50 Hz: the effectiveness within 10 % per axis; the lag reported not identifiable or, where a
+          50 Hz log fixes it (motors slower than two periods, 40 ms), within 30 % of the drawn T
+          (``lag``; ``lag_not_identifiable`` counts the logs that report none on any axis).
 
 The truths: inertia the parts' (diagonal about the CoM); motor T the drawn mean time constant; the
 hover thrust the normalised command that holds the true weight, m g / (kn n_max^2 sum K_i^2) with
 the motors' gains K_i; the effectiveness the torque per unit normalised command over J,
 authority mean(K_i^2) / J (identify.authority). Prints a table, and the JSON with ``--json``.
+
+``--shipped``: the shipped vehicles named, flown the same way, identified from their 250 Hz ULog,
+and the PX4, ArduPilot and ARC gains designed from the identified model with their closed-loop
+checks (rise time within 20 % of the target, overshoot at most 15 %, phase margin at least 45 deg).
 """
 
 from __future__ import annotations
@@ -104,7 +111,12 @@ def compare(result: dict, truth: dict, rate_hz: float) -> dict:
         out["effectiveness_error_pct"] = [_pct(g, w) for g, w in zip(eff, truth["effectiveness"])]
         checks["effectiveness"] = all(e is not None and abs(e) <= TARGETS_50["effectiveness_pct"]
                                       for e in out["effectiveness_error_pct"])
-        checks["lag_not_identifiable"] = all(not a["lag_identified"] and a["lag_s"] is None for a in axes)
+        # a lag is either reported not identifiable or, where the log fixes it (motors slower than
+        # two log periods), within the motor target of the drawn T: never a wrong lag
+        out["lag_s"] = [a["lag_s"] if a["lag_identified"] else None for a in axes]
+        out["lag_not_identifiable"] = all(not a["lag_identified"] and a["lag_s"] is None for a in axes)
+        checks["lag"] = all(lag is None or abs(_pct(lag, truth["motor_tau"])) <= TARGETS_250["motor_tau_pct"]
+                            for lag in out["lag_s"])
     out["checks"] = checks
     out["passed"] = all(checks.values())
     return out
@@ -112,6 +124,15 @@ def compare(result: dict, truth: dict, rate_hz: float) -> dict:
 
 def _f(x, spec="+.1f"):
     return "-" if x is None else format(x, spec)
+
+
+def _lag_cell(log: dict, truth: dict) -> str:
+    """50 Hz: "n/a" the lag reported not identifiable on every axis, else the worst error (%) of
+    the axes that report one against the drawn motor T; "-" at 250 Hz."""
+    if "lag_s" not in log:
+        return "-"
+    seen = [_pct(x, truth["motor_tau"]) for x in log["lag_s"] if x is not None]
+    return "n/a" if not seen else format(max(seen, key=abs), "+.0f")
 
 
 def table(rows: list[dict]) -> str:
@@ -130,18 +151,21 @@ def table(rows: list[dict]) -> str:
                 f"{_f(worst(log.get('inertia_error_pct'))):>8s} {_f(log.get('motor_tau_error_pct'), '+.0f'):>7s} "
                 f"{_f(log.get('hover_error_pct'), '+.2f'):>6s} {_f(log.get('mass_error_pct'), '+.2f'):>6s} "
                 f"{_f(min(r2) if r2 else None, '.3f'):>6s} {_f(worst(log.get('effectiveness_error_pct'))):>9s} "
-                f"{('-' if 'lag_not_identifiable' not in c else ('n/a' if c['lag_not_identifiable'] else 'SEEN')):>5s}"
+                f"{_lag_cell(log, r['truth']):>5s}"
                 f"  {'ok' if log['passed'] else 'FAIL ' + ','.join(k for k, v in c.items() if not v)}")
     return "\n".join(lines)
 
 
 def summary(rows: list[dict]) -> dict:
-    """Per target and log kind: how many of the logs pass."""
+    """Per target and log kind: how many of the logs pass (and, at 50 Hz, how many report no lag)."""
     out = {}
     for r in rows:
         for log in r["logs"]:
             key = f"{log['format']}@{log['rate_hz']:g}"
-            for name, ok in log["checks"].items():
+            items = dict(log["checks"])
+            if "lag_not_identifiable" in log:
+                items["lag_not_identifiable"] = log["lag_not_identifiable"]
+            for name, ok in items.items():
                 p, n = out.setdefault(key, {}).get(name, (0, 0))
                 out[key][name] = (p + int(ok), n + 1)
     return {k: {name: f"{p}/{n}" for name, (p, n) in v.items()} for k, v in out.items()}
@@ -195,6 +219,57 @@ def run_vehicle(seed: int, index: int, workdir: Path, duration: float | None = N
             "wall_s": round(time.perf_counter() - t0, 1), "logs": entries}
 
 
+def suggestions_for(name: str, workdir: Path, suffix: str = ".ulg", rate_hz: float = 250.0,
+                    duration: float | None = None) -> dict:
+    """A shipped vehicle (``name``: hummingbird, hexa, ...) flown once (``hover``), written as one log,
+    identified with its vehicle file and mass, and the PX4, ArduPilot and ARC suggestions designed
+    from that identified model, each with its closed-loop check (``arc-identify LOG --airframe FILE
+    --mass M --json``'s ``suggestions``)."""
+    from harness.logwrite import write_log
+    from harness.logwrite.flight import record_flight
+    from identify.cli import _load_airframe, gain_suggestions
+    from identify.logs import read_log
+    from identify.pipeline import identify_samples
+    from sim.vehicle_file import load_vehicle, shipped_vehicle
+
+    vehicle_path = shipped_vehicle(name)
+    config = load_vehicle(vehicle_path)
+    flight = record_flight("hover", vehicle=str(vehicle_path), seed=1, duration=duration, log_rate_hz=250.0)
+    path = workdir / f"{name}-{rate_hz:g}hz{suffix}"
+    write_log(flight if rate_hz == 250.0 else flight.every(int(round(250.0 / rate_hz))), path)
+    airframe, gain = _load_airframe(str(vehicle_path))
+    ident = identify_samples(read_log(str(path)), airframe=airframe, mass=config.mass,
+                             motor_gain=gain if gain is not None else 1.0)
+    result = ident.result
+    return {"vehicle": name, "log": path.name, "inertia": (result["inertia"] or {}).get("value"),
+            "inertia_truth": list(config.inertia), "axes": result["axes"],
+            "suggestions": gain_suggestions(ident.models)}
+
+
+def suggestions_table(rows: list[dict]) -> str:
+    """Per vehicle, controller and axis: the gains and the check (rise time, overshoot, phase margin)."""
+    lines = [f"{'vehicle':12s} {'design':9s} {'axis':5s} {'gains':44s} {'rise s':>7s} {'target':>6s} "
+             f"{'over %':>6s} {'PM deg':>6s}  pass"]
+    keys = {"px4": ("P", "I", "D", "FF"), "ardupilot": ("P", "I", "D", "FF")}
+    prefix = {"px4": {"roll": "MC_ROLLRATE_", "pitch": "MC_PITCHRATE_", "yaw": "MC_YAWRATE_"},
+              "ardupilot": {"roll": "ATC_RAT_RLL_", "pitch": "ATC_RAT_PIT_", "yaw": "ATC_RAT_YAW_"}}
+    for r in rows:
+        for design, got in r["suggestions"].items():
+            params, checks = got.get("params", {}), got.get("checks", {})
+            for axis, c in checks.items():
+                if design in keys:
+                    gains = " ".join(f"{k}={params[prefix[design][axis] + k]:.4g}" for k in keys[design])
+                else:
+                    gains = f"K={params['ARC_K']:.4g} REF_TAU={params['ARC_REF_TAU']:.4g} MOT_TAU={params['ARC_MOT_TAU']:.4g}"
+                if c.get("suggestion", True) is None:
+                    lines.append(f"{r['vehicle']:12s} {design:9s} {axis:5s} none: {c['reason']}")
+                    continue
+                lines.append(f"{r['vehicle']:12s} {design:9s} {axis:5s} {gains:44s} {_f(c['rise_time_s'], '.3f'):>7s} "
+                             f"{c['target_rise_time_s']:6.2f} {_f(c['overshoot_pct'], '.1f'):>6s} "
+                             f"{_f(c['phase_margin_deg'], '.0f'):>6s}  {'ok' if c['passed'] else 'FAIL'}")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="identify_fleet", description=__doc__.splitlines()[0])
     ap.add_argument("--seed", type=int, default=1)
@@ -203,9 +278,23 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the hover's 40)")
     ap.add_argument("--keep", default=None, metavar="DIR", help="keep the vehicle files and logs in DIR")
     ap.add_argument("--json", default=None, metavar="FILE", help="write the JSON (rows and summary) to FILE")
+    ap.add_argument("--shipped", default=None, metavar="NAMES",
+                    help="instead of the fleet: shipped vehicles (comma-separated, e.g. hummingbird,hexa) flown, "
+                         "identified from their 250 Hz ULog, and the gains designed from that model")
     args = ap.parse_args(argv)
     workdir = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="arc-idfleet-"))
     workdir.mkdir(parents=True, exist_ok=True)
+    if args.shipped:
+        rows = [suggestions_for(name.strip(), workdir, duration=args.duration) for name in args.shipped.split(",")]
+        print(suggestions_table(rows))
+        for r in rows:
+            if r["inertia"]:
+                err = ", ".join(f"{_pct(g, w):+.1f} %" for g, w in zip(r["inertia"], r["inertia_truth"]))
+                print(f"{r['vehicle']}: inertia {', '.join(f'{v:.4g}' for v in r['inertia'])} kg m^2 ({err})")
+        if args.json:
+            Path(args.json).write_text(json.dumps(rows, indent=1, default=str))
+        return 0 if all(c.get("passed") for r in rows for d in r["suggestions"].values()
+                        for c in d.get("checks", {}).values()) else 1
     rows = []
     for index in range(args.first, args.first + args.count):
         row = run_vehicle(args.seed, index, workdir, args.duration)

@@ -1,0 +1,141 @@
+"""The log-side pieces of the identification (identify.fit, identify.pipeline, identify.gains): how a
+logged command is held, the couplings, saturated samples, and the gain designs' corner cases.
+Each against a closed form or a case built so that the broken version gives another number."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from identify.fit import _couplings, _pt1, hold_fraction, resample
+from identify.gains import Plant, design_arc, design_ardupilot, design_px4
+from identify.model import AxisModel, LogSamples
+from identify.pipeline import _achieved_where_saturated
+
+ALL = {"effectiveness": True, "lag": True, "damping": True, "bias": True, "inertia": True}
+
+
+def test_a_50_hz_log_holds_each_command_from_its_own_sample():
+    # GIVEN a 50 Hz log whose times come from integer microseconds (as every log's do)
+    t = (np.arange(2000) * 20_000).astype(np.int64) * 1e-6
+    command = np.column_stack([np.arange(2000.0)] * 3)
+    u = resample(t, np.zeros((2000, 3)), command, np.ones(2000, dtype=bool), 1.0 / np.median(np.diff(t)))
+    # THEN grid point k holds sample k (a rounding error below t_k once took sample k - 1: a
+    # whole period of delay on 1999 of 2000 points) and the last sample is on the grid
+    assert len(u.t_s) == 2000
+    np.testing.assert_array_equal(u.command[:, 0], np.arange(2000.0))
+
+
+def test_a_snapshot_is_held_with_the_share_of_the_next_sample_the_loop_rate_gives():
+    # r = loop rate / log rate: the mean over the period of the loop's commands interpolated
+    # linearly between snapshots is u_k + (r - 1) / (2 r) (u_k+1 - u_k)
+    assert hold_fraction(1000.0, 1000.0) == 0.0          # every loop step logged: held exactly
+    assert hold_fraction(250.0, 1000.0) == pytest.approx(0.375)
+    assert hold_fraction(50.0, 1000.0) == pytest.approx(0.475)
+    assert hold_fraction(250.0, None) == 0.5             # loop rate unknown: a much faster loop
+    t = np.arange(5) * 0.004
+    u = resample(t, np.zeros((5, 3)), np.column_stack([np.arange(5.0)] * 3), np.ones(5, dtype=bool), 250.0,
+                 hold=0.375)
+    np.testing.assert_allclose(u.command[:4, 0], np.arange(4.0) + 0.375)
+
+
+def _lagged(x, dt, lags):
+    return [np.column_stack([_pt1(col, t, dt) for col in x.T]) for t in lags]
+
+
+def test_couplings_recover_a_yaw_share_of_the_roll_command_and_leave_none_where_there_is_none():
+    rng = np.random.default_rng(3)
+    dt, n = 0.012, 6000
+    t = np.arange(n) * dt
+    lags = (0.02, 0.05, 0.08)
+    # a roll axis driven by its own command, and a yaw command in another band
+    roll_cmd = np.sin(2 * math.pi * 0.7 * t) + 0.5 * np.sin(2 * math.pi * 1.9 * t)
+    yaw_cmd = np.where((t > 30) & (t < 50), np.sin(2 * math.pi * 0.4 * t), 0.0)
+    thrust = 0.02 * np.sin(2 * math.pi * 0.05 * t)
+    true_lag = 0.05
+    # the body answers roll_cmd - 0.3 yaw_cmd (the yaw command's unequal motors make a roll torque
+    # the rate loop cancels), through the lag: J s + D w + b = G (u_roll - 0.3 u_yaw)
+    J, D = 0.004, 0.01
+    drive = _pt1(roll_cmd - 0.3 * yaw_cmd, true_lag, dt)
+    w = np.zeros(n)
+    for k in range(1, n):
+        w[k] = w[k - 1] + dt * (drive[k - 1] - D * w[k - 1]) / J
+    s = np.gradient(w, dt) + rng.normal(0.0, 0.5, n)
+    x = np.column_stack([thrust, roll_cmd, np.zeros(n), yaw_cmd])
+    mask = t > 2.0
+    c = _couplings(_lagged(x, dt, lags), [w] * 3, [s] * 3, mask, n_eff=mask.sum() * dt * 10.0)
+    # THEN roll's command holds 0.3 of the yaw command (within 10 %), nothing of the pitch one
+    assert c[0, 3] == pytest.approx(0.3, rel=0.1)
+    assert c[0, 2] == 0.0 and c[0, 1] == 0.0
+    # WHEN the yaw command is another multi-sine of the roll's own frequencies and nothing couples
+    yaw_same = 0.8 * np.sin(2 * math.pi * 0.7 * t + 1.0) + 0.4 * np.sin(2 * math.pi * 1.9 * t + 2.0)
+    drive = _pt1(roll_cmd, true_lag, dt)
+    for k in range(1, n):
+        w[k] = w[k - 1] + dt * (drive[k - 1] - D * w[k - 1]) / J
+    s = np.gradient(w, dt) + rng.normal(0.0, 0.5, n)
+    x = np.column_stack([thrust, roll_cmd, np.zeros(n), yaw_same])
+    c = _couplings(_lagged(x, dt, lags), [w] * 3, [s] * 3, mask, n_eff=mask.sum() * dt * 10.0)
+    # THEN no coupling is kept (fitted jointly with the own model, 0.6-sized ones appeared)
+    assert abs(c[0, 3]) < 0.02
+
+
+def _samples(command, motors, airborne=None):
+    n = len(command)
+    return LogSamples(t_s=np.arange(n) * 0.004, gyro=np.zeros((n, 3)), command=command, thrust=np.full(n, 0.5),
+                      motors=motors, esc_rad_s=None, accel=np.full((n, 3), np.nan),
+                      airborne=np.ones(n, dtype=bool) if airborne is None else airborne, parameters={},
+                      rate_hz=250.0, source="ulog", vehicle_type="multirotor")
+
+
+def test_where_a_motor_is_at_its_limit_the_command_is_what_the_outputs_give():
+    from identify.authority import normalised_command
+
+    class Frame:                        # an ARC airframe: outputs are speed / max_speed
+        rotors = ((0.2, 0.2, 0.0, 1), (-0.2, -0.2, 0.0, 1), (0.2, -0.2, 0.0, -1), (-0.2, 0.2, 0.0, -1))
+        km = 0.016
+    rng = np.random.default_rng(1)
+    n = 400
+    motors = np.clip(0.6 + 0.05 * rng.normal(size=(n, 4)), 0.0, 1.0)
+    motors[300:] = [1.0, 0.0, 0.95, 0.2]         # the last 100 samples clipped: yaw asked for far more
+    achieved = normalised_command(motors ** 2, Frame.rotors, Frame.km)
+    setpoint = achieved.copy()
+    setpoint[300:] = [0.1, 0.2, 5.0]             # what the rate loop asked for
+    out = _achieved_where_saturated(_samples(setpoint, motors), Frame, Frame.rotors, Frame.km, notes := [])
+    np.testing.assert_allclose(out.command[:300], setpoint[:300])
+    np.testing.assert_allclose(out.command[300:], achieved[300:], atol=1e-9)
+    assert "motor at its limit" in notes[0]
+
+
+def _models(damping=0.0, lag=0.03, b=(300.0, 300.0, 25.0), j=(0.005, 0.005, 0.009)):
+    ok = dict(ALL, lag=lag is not None)
+    return [AxisModel(a, bb, lag, None, damping, 0.0, jj, dict(ok), {"lag": "" if lag else "not identified"}, 0.99)
+            for a, bb, jj in zip(("roll", "pitch", "yaw"), b, j)]
+
+
+def test_a_negative_damping_gives_no_negative_feed_forward():
+    # PX4's MC_*RATE_FF and ArduPilot's ATC_RAT_*_FF have a minimum of 0; a damping below zero is
+    # a misfit (rotor drag only damps): the plant takes none, the FF is 0, not -a / b
+    assert Plant.from_axis(_models(damping=-1.5)[0]).a == 0.0
+    px4, _ = design_px4(_models(damping=-1.5))
+    ap, _ = design_ardupilot(_models(damping=-1.5))
+    assert all(px4[f"MC_{a}RATE_FF"] == 0.0 for a in ("ROLL", "PITCH", "YAW"))
+    assert all(ap[f"ATC_RAT_{a}_FF"] == 0.0 for a in ("RLL", "PIT", "YAW"))
+    # a positive damping keeps FF = a / b: the input that holds a rate against it
+    px4, _ = design_px4(_models(damping=2.0))
+    assert px4["MC_ROLLRATE_FF"] == pytest.approx(2.0 / 300.0)
+
+
+def test_the_arc_design_holds_the_damping_and_finds_k_without_an_identified_lag():
+    # GIVEN identified axes with rotor damping (2 1/s) and, the second time, no identified lag
+    for models in (_models(damping=2.0), _models(damping=2.0, lag=None)):
+        params, checks = design_arc(models)
+        # THEN every check passes: the law's D w_ref feed-forward (ARC_DAMP = 1) holds the damping
+        # (simulated without it, the P term alone stops 7 % short and the rise is never reached),
+        # and a loop gain above 1 up to the Nyquist rate reads as no margin, not as 180 deg (it
+        # stopped the search for K at its 1e-4 floor)
+        assert params["ARC_DAMP"] == 1 and params["ARC_K"] > 1e-3
+        for axis, check in checks.items():
+            assert check["passed"], (axis, check)
+            assert check["phase_margin_deg"] >= 45.0 and check["overshoot_pct"] <= 15.0
