@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 import identify_flight as flight  # tests/identify_flight.py (pytest puts tests/ on sys.path)
+from identify.authority import torque_authority
 from identify.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -34,7 +35,9 @@ def test_250_hz_log_gives_effectiveness_lag_damping_and_hover(tmp_path, capsys, 
         lo, hi = a["effectiveness_ci"]
         assert lo < a["effectiveness"] < hi and (hi - lo) < 0.1 * b
         assert a["r2_holdout"] >= 0.9
-        assert a["lag_identified"] and a["lag_s"] == pytest.approx(flight.TIME_CONSTANT, rel=0.3)
+        # the lag itself, not shortened by the held snapshot (half a 4 ms period: 27.6 ms) or pulled
+        # long by the snapshot noise in the equation error
+        assert a["lag_identified"] and a["lag_s"] == pytest.approx(flight.TIME_CONSTANT, rel=0.07)
         assert a["damping"] == pytest.approx(d, rel=0.2)
     assert r["hover_thrust"]["identified"]
     assert r["hover_thrust"]["value"] == pytest.approx(flight.HOVER, rel=0.01)
@@ -78,8 +81,13 @@ def test_with_the_airframe_and_the_mass_the_inertia_in_kg_m2(tmp_path, capsys):
     vehicle = ROOT / "sim" / "vehicles" / "hummingbird.toml"
     path = tmp_path / "motors.tlog"
     flight.write_tlog(path, 250.0, SECONDS, airframe=load_airframe(vehicle))
-    assert main([str(path), "--airframe", str(vehicle), "--mass", str(flight.MASS), "--motor-gain", "1", "--json"]) == 0
+    out = tmp_path / "out"
+    assert main([str(path), "--airframe", str(vehicle), "--mass", str(flight.MASS), "--motor-gain", "1", "--json",
+                 "--out", str(out)]) == 0
     r = json.loads(capsys.readouterr().out)
+    # --out plots the inertia fit (torque of the motor outputs) beside the rates fit
+    for png in ("angular_acceleration_heldout.png", "inertia_heldout.png", "hover_thrust.png"):
+        assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     for got, want, ci in zip(r["inertia"]["value"], flight.INERTIA, r["inertia"]["ci"]):
         assert got == pytest.approx(want, rel=0.05) and ci[0] < got < ci[1]
     # kn calibrated from the mass; the mass back from the airframe's kn and the commanded speeds
@@ -98,10 +106,23 @@ def test_a_tlog_with_only_motor_outputs_and_esc_speeds(tmp_path, capsys):
     assert "give --airframe FILE" in capsys.readouterr().err
     assert main([str(path), "--airframe", str(vehicle), "--mass", str(flight.MASS), "--motor-gain", "1", "--json"]) == 0
     r = json.loads(capsys.readouterr().out)
-    # the command rebuilt in N m from the outputs: the effectiveness is 1 / J
-    for name, j in zip(("roll", "pitch", "yaw"), flight.INERTIA):
+    # the command rebuilt from the outputs and normalised as PX4's torque setpoint is (one unit the
+    # torque authority): the effectiveness is authority / J, as from a log with the setpoint
+    airframe = load_airframe(vehicle)
+    authority = torque_authority([r_[:2] for r_ in airframe.rotors], airframe.kn * airframe.max_speed ** 2, airframe.km)
+    for name, j, tau in zip(("roll", "pitch", "yaw"), flight.INERTIA, authority):
         assert r["axes"][name]["identified"]
-        assert r["axes"][name]["effectiveness"] == pytest.approx(1.0 / j, rel=0.03)
+        assert r["axes"][name]["effectiveness"] == pytest.approx(tau / j, rel=0.03)
+    # so PX4's gains are per unit command: the same P as designed from the true normalised model
+    # (a command in N m gave a P authority times too small, here 1 / 0.29 for roll)
+    from identify.gains import design_px4
+    from identify.model import AxisModel
+    ok = {"effectiveness": True, "lag": True, "damping": True, "bias": True, "inertia": True}
+    truth = [AxisModel(a, tau / j, flight.TIME_CONSTANT, None, d, 0.0, j, dict(ok), {}, 0.99)
+             for a, j, tau, d in zip(("roll", "pitch", "yaw"), flight.INERTIA, authority, flight.DAMPING)]
+    want, _ = design_px4(truth)
+    got = r["suggestions"]["px4"]["params"]
+    assert got["MC_ROLLRATE_P"] == pytest.approx(want["MC_ROLLRATE_P"], rel=0.1)
     assert r["mass"]["source"] == "ESC speeds" and r["mass"]["value"] == pytest.approx(flight.MASS, rel=0.02)
     mt = r["motor_time_constant"]
     assert mt["source"] == "ESC speeds" and mt["identified"]
