@@ -54,14 +54,21 @@ def _load_airframe(path: str):
     return airframe, (float(gain) if gain is not None else None)
 
 
-def gain_suggestions(models) -> dict:
-    """PX4, ArduPilot and ARC gains from the identified axes, each with its closed-loop check."""
+def gain_suggestions(models, torque_in_nm: bool = False) -> dict:
+    """PX4, ArduPilot and ARC gains from the identified axes, each with its closed-loop check.
+    ``torque_in_nm``: the log's command is a torque in N m (ARC's telemetry), so its effectiveness
+    is per N m: PX4's and ArduPilot's rate loops output a normalised command, and gains designed on
+    a per-N m plant would be off by the torque authority; only ARC's (in N m) is designed."""
     try:
         from identify import gains   # the gain design (identify/gains.py)
     except ImportError:
         return {"error": "the gain design (identify/gains.py) is not installed"}
     out = {}
     for name, design in (("px4", "design_px4"), ("ardupilot", "design_ardupilot"), ("arc", "design_arc")):
+        if torque_in_nm and name != "arc":
+            out[name] = {"error": "the log's command is a torque in N m (ARC's telemetry): PX4 and ArduPilot gains "
+                                  "act on a normalised command; identify a PX4 or ArduPilot log for them"}
+            continue
         fn = getattr(gains, design, None)
         if fn is None:
             out[name] = {"error": f"identify.gains has no {design}"}
@@ -139,7 +146,7 @@ def main(argv=None) -> int:
     except Exception as exc:  # never a traceback: one line, exit code 1
         return _fail(1, f"{args.log}: identification failed ({type(exc).__name__}: {exc})")
     result = ident.result
-    result["suggestions"] = (gain_suggestions(ident.models)
+    result["suggestions"] = (gain_suggestions(ident.models, torque_in_nm=result["log"]["autopilot"] == "arc")
                              if any(m.identified["effectiveness"] for m in ident.models) else None)
     if args.out:
         from identify.output import write_out

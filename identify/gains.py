@@ -82,6 +82,8 @@ class Plant:
     def from_axis(cls, model: AxisModel) -> "Plant":
         ok = model.identified
         lag = model.time_constant_s if ok.get("lag", model.time_constant_s is not None) else None
+        if lag is None:
+            lag = model.lag_assumed_s        # not identified: the lag the log could not have told apart
         damping = model.damping_per_s if ok.get("damping", model.damping_per_s is not None) else None
         return cls(b=float(model.effectiveness), T=float(lag or 0.0), d=float(model.delay_s or 0.0),
                    a=max(float(damping or 0.0), 0.0))
@@ -376,7 +378,9 @@ def closed_loop_check(plant: Plant, pid: Pid, loop_rate_hz: float, target_rise_t
 def _assumptions(model: AxisModel) -> tuple[str, ...]:
     out = []
     if not model.identified.get("lag", model.time_constant_s is not None) or model.time_constant_s is None:
-        out.append(f"lag not identified ({model.reasons.get('lag', 'no value')}): the check assumes none")
+        assumed = (f"{1000 * model.lag_assumed_s:.0f} ms (the fit or the shortest lag the log could tell, the "
+                   "longer)" if model.lag_assumed_s else "none")
+        out.append(f"lag not identified ({model.reasons.get('lag', 'no value')}): the check assumes {assumed}")
     if model.delay_s is None:
         out.append("the loop's delays are inside the lag (a first-order lag stands for both): no separate delay")
     if not model.identified.get("damping", model.damping_per_s is not None) or model.damping_per_s is None:
@@ -584,8 +588,12 @@ def design_arc(axes, rise_time_s: float = PX4_RISE_TIME_S, loop_rate_hz: float =
         p = _search(pm_of, 1e-4, 1e3, design_phase_margin_deg, increasing=False)
         k_axis[model.axis] = (p if p is not None else 1e-4) * tau_auth
     k_gain = min(k_axis.values())
-    lags = [(m.time_constant_s or 0.0) + (m.delay_s or 0.0) for m in usable]
+    lags = [Plant.from_axis(m).T + (m.delay_s or 0.0) for m in usable]
     mot_tau = max(lags)
+    # the law's actuator model: the identified lag; where the log identifies none, -1 (learnt in
+    # flight) is suggested and the check runs with the lag the design assumed
+    identified_lag = all(m.identified.get("lag", m.time_constant_s is not None) and m.time_constant_s
+                         for m in usable)
     roll_pitch = [m for m in usable if m.axis != "yaw"] or usable
 
     def rise_of(ref_tau):
@@ -600,7 +608,8 @@ def design_arc(axes, rise_time_s: float = PX4_RISE_TIME_S, loop_rate_hz: float =
             worst = rise if worst is None else max(worst, rise)
         return worst
     ref_tau = _search(rise_of, 0.005, 5.0, rise_time_s, increasing=True) or 0.1
-    params = {"ARC_K": k_gain, "ARC_GAMMA": k_gain, "ARC_MOT_TAU": mot_tau, "ARC_REF_TAU": ref_tau, "ARC_DAMP": 1}
+    params = {"ARC_K": k_gain, "ARC_GAMMA": k_gain, "ARC_MOT_TAU": mot_tau if identified_lag else -1.0,
+              "ARC_REF_TAU": ref_tau, "ARC_DAMP": 1}
     for model in usable:
         plant = Plant.from_axis(model)
         p_gain = k_gain / (plant.b * model.inertia_kg_m2)

@@ -38,6 +38,7 @@ class AxisModel:
     ci: dict[str, tuple[float, float]] = field(default_factory=dict)   # 95 % interval per quantity
     r2_heldout_all: float | None = None   # the same over every airborne sample, the hovers too
     excited_s: float | None = None        # s of airborne time where the axis moves
+    lag_assumed_s: float | None = None    # the lag a design assumes when the log does not identify it, s
 
 
 @dataclass(frozen=True)

@@ -100,7 +100,8 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
     if loop_rate is None and len(s.t_s) > 10:
         notes.append("the loop rate is not in the log (IMU_GYRO_RATEMAX, SCHED_LOOP_RATE): its commands are "
                      "taken as snapshots of a much faster loop")
-    u = resample(s.t_s, s.gyro, s.command, airborne, s.rate_hz, s.thrust, hold, s.rate_sp) if len(s.t_s) > 10 and s.rate_hz > 0 else None
+    u = (resample(s.t_s, s.gyro, s.command, airborne, s.rate_hz, s.thrust, hold, s.rate_sp)
+         if len(s.t_s) > 10 and s.rate_hz > 0 else None)
     airborne_s = float(u.learn.sum() * u.dt_s) if u is not None else 0.0
     rates = fit_rates(u) if u is not None and airborne_s > 0.0 else None
     absolute_cmd = s.autopilot == "arc"
@@ -179,6 +180,12 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
                             "identified": bool(math.isfinite(mf.value) and half <= 0.05 * mf.value),
                             "reason": "" if math.isfinite(mf.value) and half <= 0.05 * mf.value
                             else "the halves disagree by more than 10 %"}
+                if src != "ESC speeds":
+                    # the interval is the log's; the motors' own gains are not in it: without ESC
+                    # telemetry the thrust is kn (K u n_max)^2 with K the file's, and each 1 % of the
+                    # motors' mean K^2 away from it is 1 % of mass (drawn motors 4-9 % apart: 3-15 %)
+                    mass_est["note"] = ("from the commanded speeds: the motors' true gains are not logged, a mean "
+                                        "gain off by 1 % puts the mass 2 % off")
         if s.esc_rad_s is not None and s.motors is not None and s.esc_rad_s.shape[1] == s.motors.shape[1]:
             held = (1.0 - hold) * s.motors + hold * np.vstack([s.motors[1:], s.motors[-1:]])
             ml = fit_motor_lag(held, s.esc_rad_s, airframe.max_speed, airborne, dt)

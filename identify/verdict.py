@@ -119,13 +119,19 @@ def axis_models(fit: RatesFit | None, airborne_s: float, rate_hz: float, *, abso
                 ci["inertia"] = (j_lo, j_hi)
         if math.isfinite(t_fit) and f.lag_rel_std < math.inf:
             ci["lag"] = (t_fit * (1 - 1.96 * f.lag_rel_std), t_fit * (1 + 1.96 * f.lag_rel_std))
+        # a lag the log does not identify is not none: a design assumes the longer of the fit and
+        # the shortest lag the log could have told (LAG_MIN_PERIODS periods)
+        assumed = None
+        if ident["effectiveness"] and not ident["lag"]:
+            assumed = max(t_fit if math.isfinite(t_fit) else 0.0, LAG_MIN_PERIODS * period if math.isfinite(period)
+                          else 0.0) or None
         r2_all = (min(fit.r2_heldout_all[a]) if fit.r2_heldout_all and all(map(math.isfinite, fit.r2_heldout_all[a]))
                   else None)
         out.append(AxisModel(name, eff, t_fit if ident["lag"] else None, None,
                              damping if eff is not None else None, bias if eff is not None else None,
                              f.inertia if absolute and ident["inertia"] else None, ident, reasons,
                              r2 if math.isfinite(r2) else None, ci, r2_all,
-                             fit.excited_s[a] if fit.excited_s else None))
+                             fit.excited_s[a] if fit.excited_s else None, assumed))
     return out
 
 

@@ -33,5 +33,10 @@ def test_arc_hover_tlog_gives_the_hummingbird_inertia_and_says_the_lag_needs_a_f
         assert got == pytest.approx(want, rel=0.05), r["inertia"]
     for a in r["axes"].values():
         assert a["identified"] and a["r2_holdout"] >= 0.8, r["axes"]
-        # 25 Hz telemetry: a 50 ms motor is below three sample periods
+        # 25 Hz telemetry: a 50 ms motor is below two sample periods (80 ms)
         assert not a["lag_identified"] and "too low for the lag" in a["lag_reason"]
+    # the command is ARC's torque in N m: ARC's gains (in N m) are designed, against the lag the
+    # 25 Hz log could not tell (ARC_MOT_TAU left to be learnt); PX4's and ArduPilot's are not
+    arc = r["suggestions"]["arc"]["params"]
+    assert arc["ARC_MOT_TAU"] == -1.0 and 0.0 < arc["ARC_K"] < 1.0
+    assert "N m" in r["suggestions"]["px4"]["error"] and "N m" in r["suggestions"]["ardupilot"]["error"]

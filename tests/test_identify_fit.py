@@ -139,3 +139,21 @@ def test_the_arc_design_holds_the_damping_and_finds_k_without_an_identified_lag(
         for axis, check in checks.items():
             assert check["passed"], (axis, check)
             assert check["phase_margin_deg"] >= 45.0 and check["overshoot_pct"] <= 15.0
+
+
+def test_a_lag_the_log_does_not_identify_is_assumed_not_taken_as_none():
+    from dataclasses import replace
+
+    # GIVEN a 25 Hz log's axes: the lag not identified, the shortest it could tell 80 ms
+    unknown = [replace(m, lag_assumed_s=0.08) for m in _models(damping=2.0, lag=None)]
+    none, _ = design_arc(_models(damping=2.0, lag=None))
+    assumed, checks = design_arc(unknown)
+    # THEN the design keeps its margin against 80 ms (taken as none, over ten times the gain)
+    # and leaves ARC_MOT_TAU to be learnt in flight (-1) rather than 0 (no actuator model)
+    assert assumed["ARC_K"] < 0.1 * none["ARC_K"]
+    assert assumed["ARC_MOT_TAU"] == -1.0
+    # (an 80 ms lag cannot rise in 0.14 s: the check says so rather than passing a lag-free model)
+    assert all(c["stable"] and c["phase_margin_deg"] >= 45.0 for c in checks.values())
+    assert not checks["roll"]["passed"] and checks["roll"]["rise_time_s"] > 0.14 * 1.2
+    _, px4 = design_px4(unknown)
+    assert any("assumes 80 ms" in text for text in px4["roll"]["assumptions"])

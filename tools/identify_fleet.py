@@ -16,8 +16,10 @@ VEHICLE --mass M`` does (identify.pipeline.identify_samples) and compared with w
           (``lag``; ``lag_not_identifiable`` counts the logs that report none on any axis).
 
 The truths: inertia the parts' (diagonal about the CoM); motor T the drawn mean time constant; the
-hover thrust the normalised command that holds the true weight, m g / (kn n_max^2 sum K_i^2) with
-the motors' gains K_i; the effectiveness the torque per unit normalised command over J,
+hover thrust the normalised command that holds the true weight: with ESC telemetry (the onboard
+divides each motor's gain out) m g / (n kn n_max^2), without it the mean square of the simulator's
+hover controls (its motors' gains K_i in them, and each rotor's own share of the weight); the
+effectiveness the torque per unit normalised command over J,
 authority mean(K_i^2) / J (identify.authority). Prints a table, and the JSON with ``--json``.
 
 ``--shipped``: the shipped vehicles named, flown the same way, identified from their 250 Hz ULog,
@@ -59,9 +61,25 @@ def truth_of(drawn) -> dict:
     # with ESC telemetry the onboard divides each motor's gain out of its command: its thrust and
     # torque commands are then what the rotors produce; without it a motor gives K_i^2 of them
     k2 = np.ones(len(gains)) if d["esc"] else gains ** 2
+    hover = d["mass"] * G / (t_max * float(np.sum(k2)))
+    if not d["esc"]:
+        # without ESC telemetry the command carries each motor's gain: the hover collective is the
+        # mean of the squared commands that hold the weight with no torque, which differ per rotor
+        # where the shares do (a long quad's front and rear): the simulator's own hover controls
+        hover = float(np.mean(np.square(_hover_controls(drawn))))
     return {"mass": d["mass"], "inertia": inertia.tolist(), "motor_tau": d["motor_tau"],
-            "hover_thrust": d["mass"] * G / (t_max * float(np.sum(k2))),
+            "hover_thrust": hover,
             "effectiveness": (authority * float(np.mean(k2)) / inertia).tolist(), "esc": bool(d["esc"])}
+
+
+def _hover_controls(drawn):
+    from sim.vehicle import Vehicle
+    with tempfile.NamedTemporaryFile("w", suffix=".toml", delete=False) as f:
+        f.write(drawn.text)
+    try:
+        return Vehicle(f.name).hover_controls()
+    finally:
+        Path(f.name).unlink()
 
 
 def _airframe_rotors(drawn):
@@ -260,7 +278,8 @@ def suggestions_table(rows: list[dict]) -> str:
                 if design in keys:
                     gains = " ".join(f"{k}={params[prefix[design][axis] + k]:.4g}" for k in keys[design])
                 else:
-                    gains = f"K={params['ARC_K']:.4g} REF_TAU={params['ARC_REF_TAU']:.4g} MOT_TAU={params['ARC_MOT_TAU']:.4g}"
+                    gains = (f"K={params['ARC_K']:.4g} REF_TAU={params['ARC_REF_TAU']:.4g} "
+                             f"MOT_TAU={params['ARC_MOT_TAU']:.4g}")
                 if c.get("suggestion", True) is None:
                     lines.append(f"{r['vehicle']:12s} {design:9s} {axis:5s} none: {c['reason']}")
                     continue
