@@ -207,9 +207,12 @@ def run_lockstep(scenario: str = "case3", *, rate_hz: float | None = None, durat
 
 def _on_vehicle_time(samples, points):
     """A probe's (monotonic s, blocks, RSS) samples as (vehicle time s, blocks): the vehicle time is that
-    of the last ATTITUDE that had arrived by then (0 before the first)."""
+    of the last ATTITUDE that had arrived by then (0 before the first).  Samples after the last ATTITUDE
+    are left out: the run was over (the onboard saving its state on SIGTERM is not a leak)."""
     out, k, vehicle_t = [], 0, 0.0
     for wall, blocks, _rss in samples:
+        if not points or wall > points[-1][0]:
+            break
         while k < len(points) and points[k][0] <= wall:
             vehicle_t = points[k][1]
             k += 1
