@@ -15,37 +15,77 @@ J_HUMMINGBIRD = (5.6e-3, 5.6e-3, 8.9e-3)  # thesis sec. 5.3.1
 
 
 class RotationalPlant:
-    """Euler's equation with a full tensor, RK4, optional first-order torque lag and gyro noise."""
+    """Euler's equation with a full tensor, RK4, optional first-order torque lag and gyro noise
+    (plain floats: numpy on 3-vectors cost ~90 % of a closed-loop test's time; the numpy form is
+    test_rotational_plant_is_eulers_equation_in_numpy's reference)."""
 
     def __init__(self, inertia, lag=0.0, noise=0.0, seed=1):
-        self.J = np.array(inertia, dtype=float) if np.ndim(inertia) == 2 else np.diag(inertia)
-        self.Jinv = np.linalg.inv(self.J)
-        self.w = np.zeros(3)
-        self.torque = np.zeros(3)
+        J = np.array(inertia, dtype=float) if np.ndim(inertia) == 2 else np.diag(inertia)
+        self.J = tuple(tuple(float(x) for x in row) for row in J)
+        self.Jinv = tuple(tuple(float(x) for x in row) for row in np.linalg.inv(J))
+        self.w = [0.0, 0.0, 0.0]
+        self.torque = [0.0, 0.0, 0.0]
         self.lag = lag
         self.noise = noise
         self.rng = random.Random(seed)
 
-    def _f(self, w, tau):
-        return self.Jinv @ (tau - np.cross(w, self.J @ w))
+    def _f(self, p, q, r, L, M, N):
+        """J^-1 (tau - w x J w)."""
+        (a, b, c), (d, e, f), (g, h, i) = self.J
+        hx, hy, hz = a * p + b * q + c * r, d * p + e * q + f * r, g * p + h * q + i * r
+        ux, uy, uz = L - (q * hz - r * hy), M - (r * hx - p * hz), N - (p * hy - q * hx)
+        (a, b, c), (d, e, f), (g, h, i) = self.Jinv
+        return a * ux + b * uy + c * uz, d * ux + e * uy + f * uz, g * ux + h * uy + i * uz
 
     def step(self, tau_cmd, dt):
-        tau_cmd = np.asarray(tau_cmd, dtype=float)
+        tq = self.torque
         if self.lag > 0:
-            self.torque += (tau_cmd - self.torque) * (1.0 - math.exp(-dt / self.lag))
+            a = 1.0 - math.exp(-dt / self.lag)
+            for k in range(3):
+                tq[k] += (float(tau_cmd[k]) - tq[k]) * a
         else:
-            self.torque = tau_cmd
-        w, tau = self.w, self.torque
-        k1 = self._f(w, tau)
-        k2 = self._f(w + 0.5 * dt * k1, tau)
-        k3 = self._f(w + 0.5 * dt * k2, tau)
-        k4 = self._f(w + dt * k3, tau)
-        self.w = w + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+            tq[0], tq[1], tq[2] = (float(x) for x in tau_cmd)
+        L, M, N = tq
+        p, q, r = self.w
+        f = self._f
+        h = 0.5 * dt
+        k1 = f(p, q, r, L, M, N)
+        k2 = f(p + h * k1[0], q + h * k1[1], r + h * k1[2], L, M, N)
+        k3 = f(p + h * k2[0], q + h * k2[1], r + h * k2[2], L, M, N)
+        k4 = f(p + dt * k3[0], q + dt * k3[1], r + dt * k3[2], L, M, N)
+        s = dt / 6.0
+        self.w = [p + s * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0]),
+                  q + s * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]),
+                  r + s * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])]
 
     def gyro(self):
         if self.noise:
             return [x + self.rng.gauss(0.0, self.noise) for x in self.w]
         return list(self.w)
+
+
+def test_rotational_plant_is_eulers_equation_in_numpy():
+    # the same RK4 step written with numpy, on a full tensor with products and a lagged torque
+    tensor = np.array([[6e-3, 1.2e-3, -9e-4], [1.2e-3, 7e-3, 8e-4], [-9e-4, 8e-4, 1.0e-2]])
+    inv = np.linalg.inv(tensor)
+    plant = RotationalPlant(tensor, lag=0.05)
+    w, torque, dt = np.zeros(3), np.zeros(3), 1e-3
+
+    def f(w, tau):
+        return inv @ (tau - np.cross(w, tensor @ w))
+
+    for k in range(2000):
+        tau = np.array([1e-3 * math.sin(0.01 * k), 2e-3 * math.cos(0.013 * k), -1e-3 + 5e-4 * math.sin(0.02 * k)])
+        torque += (tau - torque) * (1.0 - math.exp(-dt / 0.05))
+        k1 = f(w, torque)
+        k2 = f(w + 0.5 * dt * k1, torque)
+        k3 = f(w + 0.5 * dt * k2, torque)
+        k4 = f(w + dt * k3, torque)
+        w = w + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        plant.step(tau, dt)
+    assert np.min(np.abs(w)) > 0.01   # it really rotates, about all three axes
+    assert np.allclose(plant.w, w, rtol=1e-12, atol=1e-15)
+    assert np.allclose(plant.torque, torque, rtol=1e-12, atol=1e-18)
 
 
 def fly(controller, plant, rates_des, duration, dt=1e-3, every=None):
