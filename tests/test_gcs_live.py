@@ -9,6 +9,7 @@
   ``arc-gcs watch --json --duration 10`` against it prints at least 9 lines with the keys.
 """
 import asyncio
+import codecs
 import json
 import os
 import pty
@@ -176,9 +177,19 @@ def test_tui_shows_converged_estimates_and_edits_reach_the_onboard(lockstep):
 # ------------------------------------------------------------------ arc-demo
 
 
+ESCAPE = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
+PARTIAL_ESCAPE = re.compile(r"\x1b(\[[0-9;?]*)?")
+PLAIN_WINDOW = 50_000  # characters of escape-stripped text searched: more than a whole 80x24 frame
+
+
 def read_until(fd, pattern, timeout):
-    """Read the pty until ``pattern`` (regex on the accumulated, escape-stripped text) appears."""
-    buf = b""
+    """Read the pty until ``pattern`` (regex on the accumulated, escape-stripped text) appears.
+
+    The escapes are stripped as the bytes arrive (an escape or a character cut by a read waits for
+    the next one), so the text searched holds the whole first frame however many colour escapes it
+    took: a window of the raw bytes could cut off the rows drawn first."""
+    decoder = codecs.getincrementaldecoder("utf-8")("replace")
+    pending, plain = "", ""
     deadline = time.monotonic() + timeout
     rx = re.compile(pattern)
     while time.monotonic() < deadline:
@@ -190,8 +201,13 @@ def read_until(fd, pattern, timeout):
                 break
             if not chunk:
                 break
-            buf += chunk
-            plain = re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", " ", buf[-20000:].decode("utf-8", "replace"))
+            text = pending + decoder.decode(chunk)
+            cut = text.rfind("\x1b")
+            if cut >= 0 and PARTIAL_ESCAPE.fullmatch(text, cut):   # an escape still arriving
+                text, pending = text[:cut], text[cut:]
+            else:
+                pending = ""
+            plain = (plain + ESCAPE.sub(" ", text))[-PLAIN_WINDOW:]
             if rx.search(plain):
                 return plain
     return None
