@@ -146,6 +146,8 @@ class OnboardCore(VehicleState, Commanding):
         self.controls = [0.0] * 16
         self.rate_des = (0.0, 0.0, 0.0)
         self.torque = (0.0, 0.0, 0.0)
+        self.torque_applied = (0.0, 0.0, 0.0)   # N m the rotors are commanded to produce (after the limits)
+        self._torque_lagged = [0.0, 0.0, 0.0]    # N m, torque_applied through the motor model's PT1
         self.thrust = 0.0
         self.thrust_applied = 0.0
         self.adapting = False
@@ -429,8 +431,17 @@ class OnboardCore(VehicleState, Commanding):
             allocator = self.allocator
             speeds = allocator.allocate(torque[0], torque[1], torque[2], thrust)
             self.saturated = allocator.saturated
-            self.rotor_cmd = self.motor_gain.command(speeds, lo, hi, dt, self.motor_tau, self.controls, inv_max)
+            motor_gain = self.motor_gain
+            self.rotor_cmd = cmd = motor_gain.command(speeds, lo, hi, dt, self.motor_tau, self.controls, inv_max)
+            if self.saturated or motor_gain.clipped:
+                # the motors are asked for less than the torque: what they will deliver (the rates
+                # fit regresses the rates on it; the commanded torque would read as a smaller J)
+                w = allocator.wrench([k * c for k, c in zip(motor_gain.gains, cmd)])
+                self.torque_applied = (w[0], w[1], w[2])
+            else:
+                self.torque_applied = torque
         else:
+            self.torque_applied = _ZERO3
             cmd = [0.0] * self.n_rotors
             if armed:
                 cmd = [lo if c < lo else hi if c > hi else c for c in cmd]
@@ -486,12 +497,14 @@ class OnboardCore(VehicleState, Commanding):
             if rate_model:
                 # (identification, not adaptation: it learns through a monitor's freeze, which
                 # otherwise starves it of the very data that would let the law out of it)
-                learner.rates.update(self.gyro, self.torque,
-                                     self.adapt_gate and (self.supervisor.calibrating or True in self.excitation.excited))
+                learner.rates.update(self.gyro, self.torque_applied,
+                                     self.adapt_gate and (self.supervisor.calibrating or True in self.excitation.excited),
+                                     self._square_law_correction())
         else:  # (adapting implies armed)
-            learner.rates.update(self.gyro, self.torque,
+            learner.rates.update(self.gyro, self.torque_applied,
                                  (self.adapt_gate if rate_model else self.adapting)
-                                 and (self.supervisor.calibrating or True in self.excitation.excited))
+                                 and (self.supervisor.calibrating or True in self.excitation.excited),
+                                 self._square_law_correction() if rate_model else _ZERO3)
         if rate_model and self.t >= learner.next_rates_evaluation:
             self._apply_rate_model(learner.evaluate_rates(self.t, self.motor_tau))
         if self.t < learner.next_evaluation:
@@ -554,6 +567,20 @@ class OnboardCore(VehicleState, Commanding):
     def _model_speeds(self):
         """Rotor speeds the motor model predicts for the commands (gain x unit-gain PT1)."""
         return [m * k for m, k in zip(self.motor_gain.model, self.motor_gain.gains)]
+
+    def _square_law_correction(self):
+        """What the motor model predicts beyond the linear lag of the torque command [N m]: the
+        wrench of the modelled rotor speeds (lag and square law) minus the command lagged by the
+        same PT1 (``ActuatorLagFromRates``'s square-law correction; zero for small swings)."""
+        motor_gain = self.motor_gain
+        w = self.allocator.wrench([m * k for m, k in zip(motor_gain.model, motor_gain.gains)])
+        a = motor_gain.alpha
+        lag = self._torque_lagged
+        t = self.torque_applied
+        lag[0] += a * (t[0] - lag[0])
+        lag[1] += a * (t[1] - lag[1])
+        lag[2] += a * (t[2] - lag[2])
+        return (w[0] - lag[0], w[1] - lag[1], w[2] - lag[2])
 
     def _monitor(self, mode: int) -> None:
         """Excitation (sec. 5.2) and drift/bursting monitors, once per MONITOR_PERIOD_S (the samples

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from tests.lag_plants import calibration_axis
+from tests.lag_plants import calibration_axis, doublet
 from onboard.estimation.actuator_lag_from_rates import ActuatorLagFromRates, filter_coefficients
+from onboard.estimation.rate_model import MAX_REL_STD
 
 DT = 0.001
 J = 0.01
@@ -117,3 +118,53 @@ def test_the_spread_of_j_shrinks_with_more_excitation():
     short, _ = fly(0.03, 0.003, 0.01, seconds=6.0)
     long, _ = fly(0.03, 0.003, 0.01, seconds=30.0)
     assert long.fit_at(0.03)[0][1] < 0.7 * short.fit_at(0.03)[0][1]
+
+
+def square_law_axis(seconds, T, noise, gain, seed=0, dt=DT):
+    """One axis driven by a push-pull rotor pair (arm 0.17 m, kn 8.4e-6, speeds 0..1000 rad/s,
+    hover 295 rad/s) whose speeds lag their commands by T and whose thrust goes as speed squared;
+    a rate loop of ``gain`` N m/(rad/s) on +-0.8 rad/s doublets and a noisy gyro.  Yields
+    (rate, torque command, square-law correction) per step, the correction as the onboard forms
+    it: the torque of the modelled speeds minus the command through the same PT1."""
+    rng = np.random.default_rng(seed)
+    arm, kn, f0, top = 0.17, 8.4e-6, 8.4e-6 * 295.0 ** 2, 1000.0
+    a = 1.0 - math.exp(-dt / T)
+    w, speeds, model, lagged = 0.0, [295.0, 295.0], [295.0, 295.0], 0.0
+    for k in range(int(round(seconds / dt))):
+        measured = w + noise * float(rng.normal())
+        tau = gain * (0.8 * doublet(k * dt) - measured)
+        half = tau / (2.0 * arm)
+        cmds = [math.sqrt(min(max(f0 + half, 0.0), kn * top * top) / kn),
+                math.sqrt(min(max(f0 - half, 0.0), kn * top * top) / kn)]
+        applied = arm * kn * (cmds[0] ** 2 - cmds[1] ** 2)
+        model = [m + a * (c - m) for m, c in zip(model, cmds)]
+        lagged += a * (applied - lagged)
+        yield measured, applied, arm * kn * (model[0] ** 2 - model[1] ** 2) - lagged
+        for _ in range(10):           # the body over the step, the rotors in ten sub-steps
+            speeds = [n + (1.0 - math.exp(-dt / 10 / T)) * (c - n) for n, c in zip(speeds, cmds)]
+            w += dt / 10 * arm * kn * (speeds[0] ** 2 - speeds[1] ** 2) / J
+
+
+def test_the_square_law_correction_keeps_J_where_wide_command_swings_bias_the_linear_fit():
+    # GIVEN a stiff rate loop (0.8 N m/(rad/s)) answering gyro noise (0.02 rad/s): the commands
+    # swing the rotors wide and down to their limit, where the torque is no lag of the command
+    plain = ActuatorLagFromRates(dt=DT)
+    corrected = ActuatorLagFromRates(dt=DT, corrected=True)
+    for w, tau, delta in square_law_axis(12.0, 0.05, 0.02, 0.8):
+        plain.update((w, 0.0, 0.0), (tau, 0.0, 0.0), True)
+        corrected.update((w, 0.0, 0.0), (tau, 0.0, 0.0), True, (delta, 0.0, 0.0))
+    # THEN at the true T the plain fit is more than 3 % off in J (measured +6.6 %) and the
+    # corrected one has less than half that error (measured +2.0 %: what is left is this stiff
+    # loop's answer to the gyro noise, which the regressor shares)
+    linear = plain.fit_at(0.05)[0][0].inertia / J - 1.0
+    fit, rel, seconds = corrected.fit_at(0.05)[0]
+    assert abs(linear) > 0.03, linear
+    assert abs(fit.inertia / J - 1.0) < 0.5 * abs(linear), (fit.inertia, linear)
+    assert seconds > 10.0 and rel <= MAX_REL_STD   # the rate model would take it
+
+
+def test_the_corrected_estimator_refuses_a_sample_without_a_finite_correction():
+    est = ActuatorLagFromRates(dt=DT, corrected=True)
+    assert est.update((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), True, (0.0, math.nan, 0.0)) is False
+    with pytest.raises(ValueError, match="correction"):
+        est.update((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), True)

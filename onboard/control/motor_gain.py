@@ -67,6 +67,7 @@ class MotorGainEstimator:
             float(prior_weight) if prior_weight is not None else (0.1 * self.max_speed) ** 2
         )
         self.max_command = float(max_command) if max_command is not None else self.max_speed
+        self.clipped = False
         self.reset()
 
     def reset(self) -> None:
@@ -143,7 +144,8 @@ class MotorGainEstimator:
                 controls: list | None = None, scale: float = 1.0) -> list[float]:
         """``compensate(n)``, each command clamped to [lo, hi] (finite), then ``predict`` with those
         commands, in one pass (the control cycle's hot path; the same operations in the same order).
-        With ``controls``, also controls[i] = command_i * scale (the normalised actuator outputs)."""
+        With ``controls``, also controls[i] = command_i * scale (the normalised actuator outputs).
+        ``clipped`` then says whether a command was clamped (the motors will not deliver ``n``)."""
         if dt != self._dt or time_constant != self._tc:
             self._dt = dt
             self._tc = time_constant
@@ -153,11 +155,18 @@ class MotorGainEstimator:
         top = self.max_command
         out = []
         i = 0
+        clipped = False
         for v, k in zip(n, self.gains):
             c = v / k
             if c > top:
                 c = top
-            c = lo if c < lo else hi if c > hi else c
+                clipped = True
+            if c < lo:
+                c = lo
+                clipped = True
+            elif c > hi:
+                c = hi
+                clipped = True
             if c == c:  # finite: the clamp leaves only NaN non-finite
                 model[i] += a * (c - model[i])
             out.append(c)
@@ -165,7 +174,13 @@ class MotorGainEstimator:
                 controls[i] = c * scale
             i += 1
         self._elapsed += dt
+        self.clipped = clipped
         return out
+
+    @property
+    def alpha(self) -> float:
+        """The model's PT1 step factor 1 - exp(-dt / T) of the last ``command``/``predict``."""
+        return self._a
 
     def compensate(self, n: Sequence[float]) -> list[float]:
         """Commands n_cmd,i = n_i / K_i [rad/s] that make the motors reach n_i, at most max_command."""

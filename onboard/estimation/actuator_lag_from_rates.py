@@ -64,6 +64,18 @@ kept instead left J 19 % low); otherwise the last identified T (initially ``prio
 Learning (accumulating and forgetting) happens only while ``learn`` is True (the calibration
 manoeuvre, or an excitation monitor's verdict): a hover does not forget the manoeuvre.
 
+The square-law correction (``corrected=True``).  Rotor thrust goes as the speed squared and the
+motors lag in speed, so a motor lag is not a lag of the torque: around hover the two agree to
+first order, but where the commands swing wide (a high rate gain answering gyro noise, a motor
+touching its limit) the rotors deliver other torque than G_T tau_cmd, and J comes out off
+(Hummingbird, K = 3, 1.5 % of steps at a motor limit: -4 % on every axis).  The caller can pass,
+per sample, what its motor model predicts beyond the linear lag: delta = tau_model - G_T0 tau_cmd,
+tau_model the wrench of the modelled rotor speeds (lag and square law included) at the motor
+model's T0.  Every candidate's target becomes y_j = G_Tj F tau_cmd + F delta.  delta is second
+order in the swing, so a T0 a few per cent off changes it little, and the sums stay valid when
+the model's T changes (the fit at the new T needs no new data).  delta of a sample is held over
+the step after it, as the command is.
+
 Per-sample code is plain floats; ``estimate`` (a few Hz) solves a 4x4 system per axis.
 A rejected sample (non-finite rate or torque) leaves the state untouched.
 """
@@ -129,6 +141,7 @@ class ActuatorLagFromRates:
         min_time: float = 5.0,
         gyroscopic: bool = True,
         ridge: float = 1e-9,
+        corrected: bool = False,
     ):
         if not (_isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt must be finite and > 0, got {dt!r}")
@@ -152,6 +165,8 @@ class ActuatorLagFromRates:
         self.min_time = float(min_time)
         self.gyroscopic = bool(gyroscopic)
         self.ridge = float(ridge)
+        self.corrected = bool(corrected)
+        self._stride = 9 if self.corrected else 6   # numbers buffered per sample
         phi, g0, g1 = filter_coefficients(self.lam, self.dt)
         (self._p11, self._p12), (self._p21, self._p22) = phi
         self._g01, self._g02 = g0
@@ -231,6 +246,9 @@ class ActuatorLagFromRates:
         self._block_learn = False
         self.held = [self.prior] * 3
         self.held_vehicle = self.prior
+        self._c_prev = [0.0, 0.0, 0.0]         # last square-law correction delta
+        self._c1 = [0.0, 0.0, 0.0]             # F delta
+        self._c2 = [0.0, 0.0, 0.0]
 
     def restore(self, time_constants: Sequence[float], vehicle: float | None = None) -> None:
         """Start from saved time constants (reported until the data identifies new ones)."""
@@ -241,16 +259,27 @@ class ActuatorLagFromRates:
             self.held_vehicle = float(vehicle)
 
     # ------------------------------------------------------------ per sample
-    def update(self, rates: Sequence[float], torque: Sequence[float], learn: bool = True) -> bool:
-        """One control step: the gyro rates now [rad/s] and the torque command sent for the next dt [N m]."""
+    def update(self, rates: Sequence[float], torque: Sequence[float], learn: bool = True,
+               correction: Sequence[float] | None = None) -> bool:
+        """One control step: the gyro rates now [rad/s] and the torque command sent for the next dt
+        [N m]; with ``corrected``, also the square-law correction delta [N m] (module docstring)."""
         p, q, r = rates[0], rates[1], rates[2]
         tx, ty, tz = torque[0], torque[1], torque[2]
         if (p - p) + (q - q) + (r - r) + (tx - tx) + (ty - ty) + (tz - tz) != 0.0:
             return False    # x - x is NaN for a NaN or an infinity: one test for all six
+        if self.corrected:
+            if correction is None:
+                raise ValueError("this estimator is corrected for the square law: pass the correction")
+            mx, my, mz = correction[0], correction[1], correction[2]
+            if (mx - mx) + (my - my) + (mz - mz) != 0.0:
+                return False
         if not self._started:                  # start at rest on the first sample: no transient
             self._started = True
             self._x1 = [p, q, r]
             self._u1 = [tx, ty, tz]
+            if self.corrected:
+                self._c1 = [mx, my, mz]
+                self._c_prev = [mx, my, mz]
             self._bank_u = [tx, ty, tz]
             self._bank = [[tx] * len(self.candidates), [ty] * len(self.candidates), [tz] * len(self.candidates)]
             self._w_prev = [p, q, r]
@@ -261,7 +290,10 @@ class ActuatorLagFromRates:
             self._pending = a + 1
             self._bank_step(a, self._block_learn)
         buf = self._buf
-        buf += (p, q, r, tx, ty, tz)
+        if self.corrected:
+            buf += (p, q, r, tx, ty, tz, mx, my, mz)
+        else:
+            buf += (p, q, r, tx, ty, tz)
         self._sub += 1
         if self._sub == self.decimation:
             self._filter_block(buf)
@@ -277,9 +309,10 @@ class ActuatorLagFromRates:
         q11, q12, q21, q22 = self._q11, self._q12, self._q21, self._q22
         x1, x2, u1, u2 = self._x1, self._x2, self._u1, self._u2
         wp, tp = self._w_prev, self._t_prev
+        st = self._stride
         for a in range(3):
-            ws = [wp[a]] + buf[a::6]
-            ts = buf[3 + a::6]
+            ws = [wp[a]] + buf[a::st]
+            ts = buf[3 + a::st]
             wp[a] = ws[-1]
             tp_next = ts[-1]
             ts = [tp[a]] + ts[:-1]
@@ -290,6 +323,14 @@ class ActuatorLagFromRates:
             b1, b2 = u1[a], u2[a]
             u1[a] = q11 * b1 + q12 * b2 + sum(map(_mul, ht1, ts))
             u2[a] = q21 * b1 + q22 * b2 + sum(map(_mul, ht2, ts))
+            if st == 9:                        # the correction, held as the command is
+                ms = buf[6 + a::9]
+                mp = self._c_prev
+                ms, mp[a] = [mp[a]] + ms[:-1], ms[-1]
+                c1, c2 = self._c1, self._c2
+                b1, b2 = c1[a], c2[a]
+                c1[a] = q11 * b1 + q12 * b2 + sum(map(_mul, ht1, ms))
+                c2[a] = q21 * b1 + q22 * b2 + sum(map(_mul, ht2, ms))
 
     def _bank_step(self, a: int, learn: bool) -> None:
         """Axis a's candidate PT1 (first-order hold on F tau) and, when learning, the sums of eq. 3."""
@@ -301,6 +342,9 @@ class ActuatorLagFromRates:
                                 zip(self._bank[a], self._bank_e, self._bank_b0, self._bank_b1)]
         if not learn:
             return
+        if self.corrected:
+            d = self._c1[a]
+            bank = [y + d for y in bank]       # the targets: G_Tj F tau + F delta
         w = self._w[a] * self._beta_step
         if w > _RESCALE:
             self._rescale(a, w)
@@ -342,9 +386,9 @@ class ActuatorLagFromRates:
         self._x[a] = [x * f for x in self._x[a]]
 
     # --------------------------------------------------------------- results
-    def _solve_axis(self, a: int):
-        """theta_j and V_j for every candidate (4x4 Cholesky of the ridge-regularised R)."""
-        R = self._R[a]
+    def _cholesky(self, R):
+        """Lower Cholesky factor of the ridge-regularised 4x4 information matrix (upper triangle
+        R), or None when it is not positive definite."""
         M = [[R[0], R[1], R[2], R[3]],
              [R[1], R[4], R[5], R[6]],
              [R[2], R[5], R[7], R[8]],
@@ -364,28 +408,42 @@ class ActuatorLagFromRates:
                     L[i][i] = math.sqrt(s)
                 else:
                     L[i][k] = s / L[k][k]
+        return L
+
+    @staticmethod
+    def _solve_with(L, rj) -> list[float]:
+        """theta = R^-1 r through the Cholesky factor L (forward, then back substitution)."""
+        zv = [0.0] * 4
+        for i in range(4):
+            zv[i] = (rj[i] - sum(L[i][m] * zv[m] for m in range(i))) / L[i][i]
+        th = [0.0] * 4
+        for i in reversed(range(4)):
+            th[i] = (zv[i] - sum(L[m][i] * th[m] for m in range(i + 1, 4))) / L[i][i]
+        return th
+
+    @staticmethod
+    def _rinv00_of(L) -> float:
+        """(R^-1)_00, J's share of the parameter covariance: |L^-1 e_0|^2."""
+        zv = [0.0] * 4
+        for i in range(4):
+            zv[i] = ((1.0 if i == 0 else 0.0) - sum(L[i][m] * zv[m] for m in range(i))) / L[i][i]
+        return sum(z * z for z in zv)
+
+    def _solve_axis(self, a: int):
+        """theta_j and V_j for every candidate (4x4 Cholesky of the ridge-regularised R)."""
+        L = self._cholesky(self._R[a])
+        if L is None:
+            return None
         thetas, vs = [], []
         r_by_candidate = list(zip(*self._r[a]))
         for rj, sj in zip(r_by_candidate, self._s[a]):
-            zv = [0.0] * 4
-            for i in range(4):
-                zv[i] = (rj[i] - sum(L[i][m] * zv[m] for m in range(i))) / L[i][i]
-            th = [0.0] * 4
-            for i in reversed(range(4)):
-                th[i] = (zv[i] - sum(L[m][i] * th[m] for m in range(i + 1, 4))) / L[i][i]
+            th = self._solve_with(L, rj)
             thetas.append(th)
             vs.append(sj - sum(x * y for x, y in zip(rj, th)))
         # V between candidates k and k+1 (eq. 4): the cross term s_k,k+1 - r_k^T theta_k+1
         cross = [sx - sum(x * y for x, y in zip(r_by_candidate[k], thetas[k + 1]))
                  for k, sx in enumerate(self._x[a])]
-        # (R^-1)_00, J's share of the parameter covariance: x = R^-1 e_0 through L
-        zv = [0.0] * 4
-        for i in range(4):
-            zv[i] = ((1.0 if i == 0 else 0.0) - sum(L[i][m] * zv[m] for m in range(i))) / L[i][i]
-        x0 = 0.0
-        for i in range(4):
-            x0 += zv[i] * zv[i]     # (R^-1)_00 = |L^-1 e_0|^2
-        self._rinv00 = x0
+        self._rinv00 = self._rinv00_of(L)
         return thetas, vs, cross
 
     def _refine(self, vs, cross):

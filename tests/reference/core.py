@@ -205,8 +205,17 @@ class ReferenceCore(OnboardCore):
             speeds = [0.0] * self.n_rotors
             cmd = speeds
         lo, hi = self.airframe.min_speed, self.airframe.max_speed
+        unclamped = cmd
         cmd = [lo if c < lo else hi if c > hi else c for c in cmd] if armed else cmd
         self.rotor_cmd = cmd
+        # the torque the motors are asked for: the command's unless a limit changed it
+        if not (armed and thrust > 0.0):
+            self.torque_applied = (0.0, 0.0, 0.0)
+        elif self.saturated or cmd != unclamped or any(c >= self.motor_gain.max_command for c in cmd):
+            w = self.allocator.wrench([k * c for k, c in zip(self.motor_gain.gains, cmd)])
+            self.torque_applied = (w[0], w[1], w[2])
+        else:
+            self.torque_applied = torque
         self.motor_gain.predict(cmd, dt, self.motor_tau)  # ARC_MOT_TAU, or the learnt T when it is < 0
         inv_max = 1.0 / hi
         self.controls[:self.n_rotors] = [c * inv_max for c in cmd]
