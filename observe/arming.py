@@ -1,8 +1,10 @@
 """The arming state a flight log records, on its samples' time base (reads the file).
 
-A PX4 ULog has it in ``vehicle_status.arming_state`` (2: armed), an ArduPilot DataFlash log in
-its EV records (10 armed, 11 disarmed); both on the clocks identify's readers put the samples on
-(ULog: microseconds from the log's start; DataFlash: TimeUS). A tlog's HEARTBEATs carry it too,
+A PX4 ULog has it in ``vehicle_status.arming_state`` (2: armed), a state sampled: before its first
+sample the first sample's state holds. An ArduPilot DataFlash log has it in its EV records (10
+ARMED, 11 DISARMED), events: before the first the other state holds (a log that begins with ARMED
+was disarmed until then). Both on the clocks identify's readers put the samples on (ULog:
+microseconds from the log's start; DataFlash: TimeUS). A tlog's HEARTBEATs carry it too,
 but on the ground station's clock: there, and in a log without it, ``logged_arming`` says None
 and the replay derives it (observe.replay.armed_state).
 """
@@ -25,8 +27,7 @@ _EV_ARMED, _EV_DISARMED = 10, 11   # ArduPilot LogEvent ARMED / DISARMED
 
 
 def logged_arming(path: str | os.PathLike, samples: LogSamples) -> np.ndarray | None:
-    """(N,) armed at each of ``samples``' times, or None when the log does not record it. Before the
-    first record: the first record's state."""
+    """(N,) armed at each of ``samples``' times, or None when the log does not record it."""
     from identify.logs import detect_format
 
     try:
@@ -41,13 +42,14 @@ def logged_arming(path: str | os.PathLike, samples: LogSamples) -> np.ndarray | 
         return None
     if got is None:
         return None
-    t, armed = got
+    t, armed, events = got
     if not len(t):
         return None
     order = np.argsort(t, kind="stable")
     t, armed = t[order], armed[order]
     state = hold(t, armed.astype(float), samples.t_s)
-    return np.where(np.isnan(state), armed[0], state) > 0.5
+    before = (not armed[0]) if events else armed[0]
+    return np.where(np.isnan(state), before, state) > 0.5
 
 
 def _ulog(path):
@@ -58,7 +60,7 @@ def _ulog(path):
     for d in ulog.data_list:
         if d.name == "vehicle_status" and "arming_state" in d.data:
             t = (d.data["timestamp"].astype(np.int64) - int(ulog.start_timestamp)) * 1e-6
-            return t, d.data["arming_state"] == _PX4_ARMED
+            return t, d.data["arming_state"] == _PX4_ARMED, False
     return None
 
 
@@ -80,4 +82,4 @@ def _dataflash(path):
     sel = (ids == _EV_ARMED) | (ids == _EV_DISARMED)
     if not sel.any():
         return None
-    return ev["TimeUS"][sel].astype(float) * 1e-6, ids[sel] == _EV_ARMED
+    return ev["TimeUS"][sel].astype(float) * 1e-6, ids[sel] == _EV_ARMED, True

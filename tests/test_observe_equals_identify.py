@@ -4,15 +4,15 @@ them) equal arc-identify's on the same file within 2 %.
 
 * a hexacopter with ESC telemetry (fleet seed 2, vehicle 4): its ULog as PX4 (rotor speeds in
   ESC_STATUS, two per sample time: rotors 1-4 and 5-6) and as ArduPilot (ESC_TELEMETRY_1_TO_4 and
-  5_TO_8). The observer has the motor outputs, not the torque command, and ARC's onboard divides
-  each motor's gain out of its outputs: the torque they make is found with each motor's gain from
-  its ESC speeds (with the vehicle file's common gain roll is 3 % off);
-* an octocopter without ESC telemetry (seed 0, vehicle 7): its DataFlash log as ArduPilot (no land
-  detector in the log: the replayed land state comes from the thrust command).
+  5_TO_8), and its DataFlash log as ArduPilot. The observer has the motor outputs, not the torque
+  command, and ARC's onboard divides each motor's gain out of its outputs: the torque they make is
+  found with each motor's gain from its ESC speeds (with the vehicle file's common gain roll is 3 %
+  off);
+* an octocopter without ESC telemetry (seed 0, vehicle 7): its DataFlash log as ArduPilot.
 
-The hexacopter's DataFlash log is not used: our DataFlash logs carry no land detector (EV), so
-arc-identify takes the spool-up on the ground as airborne, where the onboard is still learning the
-motor gains and its logged command is not what its outputs give (roll 3.5 % apart).
+The DataFlash logs carry ArduCopter's land detector events (EV NOT_LANDED / LAND_COMPLETE): both
+arc-identify and the replayed EXTENDED_SYS_STATE leave out the spool-up on the ground, where the
+onboard is still learning the motor gains and its logged command is not what its outputs give.
 """
 
 from __future__ import annotations
@@ -34,7 +34,8 @@ pytestmark = pytest.mark.slow
 
 AXES = ("roll", "pitch", "yaw")
 VEHICLES = {"octo": (0, 7), "hexa-esc": (2, 4)}         # (fleet seed, index)
-CASES = [("hexa-esc", ".ulg", "px4"), ("hexa-esc", ".ulg", "ardupilot"), ("octo", ".bin", "ardupilot")]
+CASES = [("hexa-esc", ".ulg", "px4"), ("hexa-esc", ".ulg", "ardupilot"), ("hexa-esc", ".bin", "ardupilot"),
+         ("octo", ".bin", "ardupilot")]
 
 
 @pytest.fixture(scope="module")

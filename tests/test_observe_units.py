@@ -68,11 +68,43 @@ def test_ring_keeps_the_newest_rows_in_order():
 
 
 @pytest.fixture(scope="module")
-def flight_log(tmp_path_factory):
-    flight = record_flight("hover", vehicle="hexa", duration=3.0, log_rate_hz=250.0)
+def hexa_flight():
+    return record_flight("hover", vehicle="hexa", duration=3.0, log_rate_hz=250.0)
+
+
+@pytest.fixture(scope="module")
+def flight_log(tmp_path_factory, hexa_flight):
     path = tmp_path_factory.mktemp("units") / "hexa.ulg"
-    write_log(flight, path)
+    write_log(hexa_flight, path)
     return path
+
+
+def test_a_dataflash_logs_events_give_the_ulogs_land_and_arming_state(hexa_flight, tmp_path):
+    """ArduCopter's EV records (ARMED, NOT_LANDED, LAND_COMPLETE, DISARMED) as the writer puts them
+    and identify's reader and the replay read them: the same flight, the same states as its ULog."""
+    from dataclasses import replace
+
+    from observe.arming import logged_arming
+
+    d = hexa_flight.data
+    n = len(d["t_us"])
+    armed, landed = d["armed"].copy(), d["landed"].copy()
+    landed[n - 150:] = True                            # touch-down, then disarmed
+    armed[n - 50:] = False
+    flight = replace(hexa_flight, data={**d, "armed": armed, "landed": landed})
+    logs = {s: tmp_path / f"flight{s}" for s in (".ulg", ".bin")}
+    for path in logs.values():
+        write_log(flight, path)
+    ulog, dataflash = read_log(logs[".ulg"]), read_log(logs[".bin"])
+    assert dataflash.airborne_source == ulog.airborne_source == "land_detector"
+    assert np.array_equal(dataflash.airborne, ulog.airborne)
+    assert np.array_equal(dataflash.airborne, armed & ~landed)
+    took_off = int(np.argmax(dataflash.airborne))
+    assert 0 < took_off < n - 150 and not dataflash.airborne[n - 150:].any()
+    assert np.array_equal(logged_arming(logs[".bin"], dataflash), armed)   # disarmed before the ARMED event
+    replay = Replay(dataflash, "ardupilot", armed=logged_arming(logs[".bin"], dataflash))
+    assert np.array_equal(replay.landed, landed)
+    assert "armed at 0.5 s" in replay.state_changes() and "disarmed at" in replay.state_changes()
 
 
 def _through_the_replay(samples, persona):
@@ -230,3 +262,4 @@ def test_the_fast_path_reads_what_pymavlink_reads(flight_log):
         fast = [(v.get_type(), FIELDS[v.get_type()](v)) for v in (view(f.msgid, f.payload) for f in reader.frames())]
         assert fast == slow and len(fast) >= 4
     assert view(mavlink.MAVLINK_MSG_ID_HEARTBEAT, bytes(9)) is None
+

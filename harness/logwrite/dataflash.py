@@ -2,7 +2,7 @@
 
 Format: every message is ``0xA3 0x95 TYPE`` then its fields packed little-endian; the FMT
 message (type 128, itself described first) defines each type: Type (B), Length (B, whole message),
-Name (char[4]), Format (char[16], one letter per field: Q uint64, B uint8, H uint16, f float,
+Name (char[4]), Format (char[16], one letter per field: Q uint64, B uint8, H uint16, I uint32, f float,
 N char[16], Z char[64]) and Columns (char[64], comma-separated).
 
 Messages, in ArduPilot's names and units:
@@ -18,6 +18,11 @@ Messages, in ArduPilot's names and units:
   CTUN  ThO throttle output (sqrt of the normalised thrust: MOT_THST_EXPO = 1), ThH hover throttle,
         Alt m, CRt climb rate m/s
   ATT   Roll, Pitch, Yaw deg
+  ARM   ArmState (1 armed, 0 disarmed), ArmChecks, Forced, Method: on each arming and disarming
+  EV    the events ArduCopter logs with them (AP_Logger's LogEvent): ARMED 10 / DISARMED 11 with each
+        ARM, and its land detector's NOT_LANDED 28 on take-off and LAND_COMPLETE_MAYBE 17 then
+        LAND_COMPLETE 18 on touch-down (ArduCopter's set_land_complete); a log that starts landed
+        has no event for it (Copter starts landed), one that starts in the air a NOT_LANDED first
 """
 
 from __future__ import annotations
@@ -31,7 +36,7 @@ from harness.logwrite.flight import FlightLog, rpm
 
 HEAD = b"\xa3\x95"
 FMT_TYPE = 128
-_CODES = {"Q": "Q", "B": "B", "H": "H", "f": "f", "N": "16s", "Z": "64s", "n": "4s", "i": "i"}
+_CODES = {"Q": "Q", "B": "B", "H": "H", "I": "I", "f": "f", "N": "16s", "Z": "64s", "n": "4s", "i": "i"}
 FRAME_CLASS = {4: 1, 6: 2, 8: 3}
 
 MESSAGES = [  # (type id, name, format, columns)
@@ -43,7 +48,13 @@ MESSAGES = [  # (type id, name, format, columns)
     (134, "ESC", "QBff", "TimeUS,Instance,RPM,Volt"),
     (135, "CTUN", "Qfffff", "TimeUS,ThI,ThO,ThH,Alt,CRt"),
     (136, "ATT", "Qffffff", "TimeUS,DesRoll,Roll,DesPitch,Pitch,DesYaw,Yaw"),
+    (137, "EV", "QB", "TimeUS,Id"),
+    (138, "ARM", "QBIBB", "TimeUS,ArmState,ArmChecks,Forced,Method"),
 ]
+# AP_Logger's LogEvent ids
+EV_ARMED, EV_DISARMED, EV_LAND_COMPLETE_MAYBE, EV_LAND_COMPLETE, EV_NOT_LANDED = 10, 11, 17, 18, 28
+_ARM_CHECKS_ALL = 1               # ARMING_CHECK bit 0: all checks enabled
+_ARM_METHOD_MAVLINK = 2           # AP_Arming::Method::MAVLINK
 _STRUCTS = {name: (type_id, struct.Struct("<" + "".join(_CODES[c] for c in fmt)))
             for type_id, name, fmt, _cols in MESSAGES}
 _FMT_STRUCT = struct.Struct("<BB4s16s64s")
@@ -105,8 +116,12 @@ def write_dataflash(flight: FlightLog, path) -> int:
     sp_deg = np.degrees(d["rate_sp"])
     n = flight.n_rotors
     esc_rows = flight.esc_rows()
+    events = _events(d["armed"], d["landed"])
     for k in range(len(t)):
         ts = int(t[k])
+        for name, values in events.get(k, ()):
+            out.append(_message(name, ts, *values))
+            count += 1
         g, a = d["gyro"][k], d["accel"][k]
         out.append(_message("IMU", ts, 0, *g, *a))
         out.append(_message("RATE", ts, sp_deg[k, 0], gyro_deg[k, 0], torque[k, 0], sp_deg[k, 1], gyro_deg[k, 1],
@@ -124,6 +139,27 @@ def write_dataflash(flight: FlightLog, path) -> int:
     with open(path, "wb") as f:
         f.write(b"".join(out))
     return count
+
+
+def _events(armed, landed) -> dict[int, list]:
+    """Row index -> the ARM and EV messages ArduCopter writes at that row, in its order: arming before
+    take-off, touch-down before disarming."""
+    out: dict[int, list] = {}
+    was_armed, was_landed = False, True                 # before the log: disarmed, on the ground
+    for k in range(len(armed)):
+        now_armed, now_landed = bool(armed[k]), bool(landed[k])
+        rows = out.setdefault(k, [])
+        if now_armed and not was_armed:
+            rows += [("ARM", (1, _ARM_CHECKS_ALL, 0, _ARM_METHOD_MAVLINK)), ("EV", (EV_ARMED,))]
+        if now_landed != was_landed:
+            rows += [("EV", (EV_LAND_COMPLETE_MAYBE,)), ("EV", (EV_LAND_COMPLETE,))] if now_landed \
+                else [("EV", (EV_NOT_LANDED,))]
+        if was_armed and not now_armed:
+            rows += [("ARM", (0, 0, 0, _ARM_METHOD_MAVLINK)), ("EV", (EV_DISARMED,))]
+        if not rows:
+            del out[k]
+        was_armed, was_landed = now_armed, now_landed
+    return out
 
 
 def _interleave(euler):
