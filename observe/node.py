@@ -11,6 +11,8 @@ the current and the suggested ones on the identified model. To the ground statio
 HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER, component 191), ARC_AUTOPILOT_AXIS and
 ARC_AUTOPILOT_GAIN once a second, ARC_MASS with the hover thrust (``thrust``: normalised 0..1,
 the autopilot's own unit; ``mass`` NaN), STATUSTEXT for what it got, was refused and lost.
+A reboot of the autopilot (observe.reboot: its boot clock went back) starts everything afresh:
+buffers, estimates, parameters and stream requests, with a STATUSTEXT saying so.
 
 Routing (docs/observe.md): everything the autopilot sends that a ground station needs for its
 parameters (HEARTBEAT, PARAM_VALUE, PARAM_ERROR, STATUSTEXT) goes on to the GCS link, and its
@@ -141,6 +143,8 @@ class Observer:
         self.refreshes = 0
         self.land_state = None               # the autopilot's last landed_state forwarded, and when
         self.land_state_sent = -math.inf
+        self.reboots = 0
+        self.stale_job = False               # the running identification is of a boot before a reboot
 
     # ------------------------------------------------------------------ sending
     def statustext(self, text: str, severity: int | None = None) -> None:
@@ -173,7 +177,9 @@ class Observer:
             if hot is not None:
                 if src == self.target:
                     self.last_seen = now
-                    self.buffers.add(hot, now)
+                    if not self.buffers.add(hot, now) and self.buffers.reboot is not None:
+                        self.on_reboot(self.buffers.reboot, now)
+                        self.buffers.add(hot, now)
                     if frame.msgid == _EXTENDED_SYS_STATE_ID:
                         self.forward_land_state(hot.landed_state, frame.raw, now)
                 continue
@@ -203,7 +209,9 @@ class Observer:
             self.plan = type(self.plan)(self.plan.autopilot, self.plan.rate_hz, self.plan.needs)
             self.pending, self.streams_told = None, False
             self.next_refresh = 0.0
-        self.buffers.add(msg, now)
+        if not self.buffers.add(msg, now) and self.buffers.reboot is not None:
+            self.on_reboot(self.buffers.reboot, now)
+            self.buffers.add(msg, now)
         if kind == "COMMAND_ACK" and msg.command == self.m.MAV_CMD_SET_MESSAGE_INTERVAL and self.pending:
             i, name, _, _ = self.pending
             words = {self.m.MAV_RESULT_ACCEPTED: "accepted", self.m.MAV_RESULT_DENIED: "denied",
@@ -217,6 +225,28 @@ class Observer:
                 self.refused_params[msg.param_id] = "refused: " + _param_error(msg.error)
         if kind in _FORWARD_UP:
             self.gcs.write(raw)
+
+    def on_reboot(self, reboot, now: float) -> None:
+        """The autopilot rebooted (observe.reboot): what was learnt of the boot before is dropped, its
+        parameters read and its streams asked for again (a reboot forgets the intervals set)."""
+        from observe.samples import StreamBuffers
+        from protocol.param_client import ParamClient
+
+        self.statustext(f"autopilot rebooted ({reboot.words}): estimates started fresh; reading its "
+                        "parameters and asking for the streams again", self.m.MAV_SEVERITY_NOTICE)
+        self.reboots += 1
+        self.buffers = StreamBuffers(self.args.window, self.args.rate)
+        self.result, self.missing_reason = None, ""
+        self.stale_job = self.job is not None       # its result is of the boot before: dropped
+        self.lost = False
+        self.plan = type(self.plan)(self.plan.autopilot, self.plan.rate_hz, self.plan.needs)
+        self.pending, self.streams_told = None, False
+        self.read_tries, self.read_at, self.refused_params = {}, {}, {}
+        self.params = ParamClient(self.to_vehicle, self.target[0], self.target[1])
+        self.params.request_list()
+        self.param_phase, self.param_deadline = "list", now + PARAM_LIST_TIMEOUT_S
+        self.land_state, self.land_state_sent = None, -math.inf
+        self.next_refresh = 0.0
 
     def forward_land_state(self, landed_state: int, raw: bytes, now: float) -> None:
         """The autopilot's EXTENDED_SYS_STATE on to the GCS (it says whether the gains may be applied):
@@ -257,6 +287,7 @@ class Observer:
             self.lost = True
             self.statustext(f"autopilot link lost: nothing for {LINK_TIMEOUT_S:g} s; estimates kept",
                             self.m.MAV_SEVERITY_WARNING)
+            self.buffers.clock.link_lost()   # a reboot meanwhile is told by how little its clock advanced
             self.next_refresh = 0.0          # a last identification on everything received
         if self.lost:
             self.maybe_refresh(now, final=True)
@@ -332,7 +363,11 @@ class Observer:
         if self.job is not None:
             if not self.job.done():
                 return
-            self.collect(self.job, final=self.job_final)
+            if self.stale_job:
+                self.stale_job = False
+                self.next_refresh = 0.0
+            else:
+                self.collect(self.job, final=self.job_final)
             self.job = None
             return
         if now < self.next_refresh or not self.buffers.kinds_seen:

@@ -14,6 +14,7 @@ what a ground station or companion computer asks an autopilot:
 * the parameter protocol (protocol.param_server) over the log's parameters, plus the
   autopilot's default rate gains and hover thrust where the log lacks them; PARAM_SET is
   accepted, echoed and read back; an unknown name is answered PARAM_ERROR DOES_NOT_EXIST.
+* SYSTEM_TIME with each HEARTBEAT: time_boot_ms on the log's clock (1 s at its first sample).
 * HEARTBEAT with MAV_AUTOPILOT_PX4 or MAV_AUTOPILOT_ARDUPILOTMEGA, the frame's MAV_TYPE, the armed
   flag as the log has it (``armed``: its arming state; without one, armed while the motors run or
   the vehicle is airborne), MAV_STATE_ACTIVE while airborne; EXTENDED_SYS_STATE's landed_state
@@ -162,6 +163,11 @@ class Replay:
         return mavlink.MAVLink_heartbeat_message(
             MAV_TYPE_FOR_ROTORS.get(self.n_rotors, mavlink.MAV_TYPE_QUADROTOR), AUTOPILOT_ID[self.persona], base, 0,
             mavlink.MAV_STATE_ACTIVE if self.airborne(i) else mavlink.MAV_STATE_STANDBY, 3)
+
+    def system_time(self, i: int):
+        """SYSTEM_TIME, sent with each HEARTBEAT as both autopilots do: the boot clock at log sample ``i``
+        (the log's time from 1 s at its first sample; no UTC: the log's is not replayed)."""
+        return mavlink.MAVLink_system_time_message(0, int(self.boot_us[min(max(i, 0), self.n - 1)] // 1000))
 
     def state_changes(self) -> str:
         """The log's take-offs, landings, armings and disarmings, for the user: "disarmed, on the ground;

@@ -4,8 +4,8 @@
 
 LOG is a PX4 ULog, an ArduPilot DataFlash log or a tlog (read with arc-identify's readers).
 Until someone asks for a stream (MAV_CMD_SET_MESSAGE_INTERVAL) the replay sends only its
-HEARTBEAT and answers the parameter protocol; the log starts playing 0.5 s after the first
-request, so that the requests that follow it are in force from the log's first sample. --speed
+HEARTBEAT with SYSTEM_TIME and answers the parameter protocol; the log starts playing 0.5 s after
+the first request, so that the requests that follow it are in force from the log's first sample. --speed
 scales the log's clock (2: twice real time; it must be > 0: UDP has no back-pressure, so "as
 fast as possible" would only lose frames). After the log's end the replay keeps its HEARTBEAT and
 parameters (so a ground station can still set and read back) until stopped, or exits with
@@ -91,6 +91,7 @@ def main(argv=None) -> int:
             now = time.monotonic()
             if now >= next_heartbeat:
                 mav.send(replay.heartbeat(index))
+                mav.send(replay.system_time(index))
                 if start is None or ended:           # not playing: the land state goes on at 1 Hz
                     _send_together(conn, replay.state_messages(index))
                 next_heartbeat = now + 1.0

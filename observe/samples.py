@@ -3,7 +3,9 @@
 The receive path only appends (``StreamBuffers.add``: one row copy per message, no allocation);
 ``snapshot`` copies the rows for the identification worker, which builds the samples with
 identify's mapping (identify.logs.mavlink_messages), the same code arc-identify
-reads a tlog with (observe.suggest).
+reads a tlog with (observe.suggest). Each message's boot clock goes through observe.reboot's
+BootClock (SYSTEM_TIME's too): a message that tells a reboot is not kept, ``reboot`` says why,
+and the caller starts afresh.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import threading
 import numpy as np
 
 from identify.logs.mavlink_messages import FIELDS, WIDTH, boot_s, stream_columns
+from observe.reboot import BootClock
 
 __all__ = ["Ring", "StreamBuffers"]
 
@@ -47,9 +50,12 @@ class StreamBuffers:
         self.lock = threading.Lock()
         self.kinds_seen: dict[str, int] = {}
         self.last_boot = float("nan")
+        self.clock = BootClock()
+        self.reboot = None                   # observe.reboot.Reboot once a message told one
 
     def add(self, msg, received_s: float) -> bool:
-        """Keep ``msg`` if its kind is one the mapping uses; True if kept."""
+        """Keep ``msg`` if its kind is one the mapping uses; True if kept. False, with ``reboot`` set,
+        for a message whose boot clock tells the autopilot rebooted."""
         kind = msg.get_type()
         if kind == "HEARTBEAT":
             with self.lock:
@@ -57,11 +63,17 @@ class StreamBuffers:
             return True
         extract = FIELDS.get(kind)
         if extract is None:
+            if kind == "SYSTEM_TIME":
+                self.reboot = self.clock.see(kind, msg.time_boot_ms * 1e-3, received_s) or self.reboot
             return False
         boot = boot_s(msg)
         if boot is None:            # no clock of its own (EXTENDED_SYS_STATE): the latest boot time seen
             boot = self.last_boot
         else:
+            reboot = self.clock.see(kind, boot, received_s)
+            if reboot is not None:
+                self.reboot = reboot
+                return False
             self.last_boot = boot
         row = [received_s, boot if boot is not None else np.nan] + extract(msg)
         with self.lock:

@@ -263,3 +263,44 @@ def test_the_fast_path_reads_what_pymavlink_reads(flight_log):
         assert fast == slow and len(fast) >= 4
     assert view(mavlink.MAVLINK_MSG_ID_HEARTBEAT, bytes(9)) is None
 
+
+def test_a_boot_clock_going_back_is_a_reboot_and_a_late_datagram_is_not():
+    from observe.reboot import BootClock
+
+    clock = BootClock()
+    assert clock.see("ATTITUDE_QUATERNION", 100.0, 0.0) is None
+    assert clock.see("ATTITUDE_QUATERNION", 99.996, 0.01) is None          # one sample back: reordered
+    assert clock.see("ATTITUDE_QUATERNION", 100.02, 0.02) is None
+    reboot = clock.see("ATTITUDE_QUATERNION", 3.5, 0.03)
+    assert reboot is not None and "100.0 s to 3.5 s" in reboot.words
+    assert clock.see("HIGHRES_IMU", 3.6, 0.04) is None                      # afresh: the new boot's clocks
+    assert clock.see("ATTITUDE_QUATERNION", 3.52, 0.05) is None
+    # SERVO_OUTPUT_RAW's 32-bit microseconds wrap after 71.6 minutes: not a reboot
+    assert clock.see("SERVO_OUTPUT_RAW", 4294.96, 1.0) is None
+    assert clock.see("SERVO_OUTPUT_RAW", 0.03, 1.01) is None
+
+
+def test_a_reboot_while_the_link_was_lost_is_told_by_how_little_the_clock_advanced():
+    from observe.reboot import BootClock
+
+    clock = BootClock()
+    clock.see("ATTITUDE", 60.0, 100.0)
+    assert clock.see("ATTITUDE", 60.004, 104.0) is None      # a busy receiver reads old messages late
+    clock.link_lost()
+    assert clock.see("ATTITUDE", 64.0, 108.0) is None        # 4 s gone, 4 s on the clock: the same boot
+    clock.link_lost()
+    assert clock.see("ATTITUDE", 66.0, 400.0) is not None    # 292 s gone, 2 s on the clock: rebooted meanwhile
+
+
+def test_the_buffers_keep_nothing_of_the_message_that_tells_a_reboot():
+    buffers = StreamBuffers(60.0, 50.0)
+    old = mavlink.MAVLink_attitude_message(30_000, 0.0, 0.0, 0.0, 0.1, 0.2, 0.3)
+    new = mavlink.MAVLink_attitude_message(2_000, 0.0, 0.0, 0.0, 0.1, 0.2, 0.3)
+    assert buffers.add(old, 1.0) and buffers.reboot is None
+    assert not buffers.add(new, 1.1) and buffers.reboot is not None
+    assert buffers.rings["ATTITUDE"].count == 1
+    clock_only = StreamBuffers(60.0, 50.0)
+    clock_only.add(mavlink.MAVLink_system_time_message(0, 30_000), 1.0)
+    assert clock_only.reboot is None
+    clock_only.add(mavlink.MAVLink_system_time_message(0, 1_500), 1.5)
+    assert clock_only.reboot is not None and clock_only.reboot[0] == "SYSTEM_TIME"
