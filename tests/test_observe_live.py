@@ -66,11 +66,23 @@ def test_the_observer_never_commands_the_autopilot(flight):
     assert commands <= {mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_CMD_REQUEST_MESSAGE}, commands
 
 
+def _px4_hover_thrust() -> float:
+    """PX4's own hover thrust estimate in the log: the median of hover_thrust_estimate while valid."""
+    import numpy as np
+    from pyulog import ULog
+
+    d = ULog(str(LOG), ["hover_thrust_estimate"]).get_dataset("hover_thrust_estimate").data
+    return float(np.median(d["hover_thrust"][d["valid"].astype(bool)]))
+
+
 def test_hover_thrust_matches_px4s_own_estimate_and_survives_the_lost_link(flight):
     gcs = flight["gcs"]
     after = gcs.of("ARC_MASS", after=flight["killed"] + 2.0)
     assert after, "no ARC_MASS after the link was lost: the estimate was not kept"
-    assert abs(after[-1].thrust - 0.490) <= 0.01, after[-1].thrust
+    px4 = _px4_hover_thrust()
+    print(f"\n{LOG.name} as px4: the observer's hover thrust {after[-1].thrust:.4f}, "
+          f"the log's hover_thrust_estimate {px4:.4f} (median while valid)")
+    assert abs(after[-1].thrust - px4) <= 0.01, (after[-1].thrust, px4)
     assert math.isnan(after[-1].mass)          # a mass needs a known thrust in N: not claimed
 
 
