@@ -12,7 +12,9 @@ HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER, component 191), ARC_AUTOPILOT_AXIS and
 ARC_AUTOPILOT_GAIN once a second, ARC_MASS with the hover thrust (``thrust``: normalised 0..1,
 the autopilot's own unit; ``mass`` NaN), STATUSTEXT for what it got, was refused and lost.
 A reboot of the autopilot (observe.reboot: its boot clock went back) starts everything afresh:
-buffers, estimates, parameters and stream requests, with a STATUSTEXT saying so.
+buffers, estimates, parameters and stream requests, with a STATUSTEXT saying so; until the new
+boot is identified ARC_AUTOPILOT_AXIS carries NaN, no flags and "autopilot rebooted: learning
+afresh", so that nothing of the boot before is offered.
 
 Routing (docs/observe.md): everything the autopilot sends that a ground station needs for its
 parameters (HEARTBEAT, PARAM_VALUE, PARAM_ERROR, STATUSTEXT) goes on to the GCS link, and its
@@ -247,6 +249,7 @@ class Observer:
         self.param_phase, self.param_deadline = "list", now + PARAM_LIST_TIMEOUT_S
         self.land_state, self.land_state_sent = None, -math.inf
         self.next_refresh = 0.0
+        self.next_telemetry = 0.0                    # the ground station hears of it now
 
     def forward_land_state(self, landed_state: int, raw: bytes, now: float) -> None:
         """The autopilot's EXTENDED_SYS_STATE on to the GCS (it says whether the gains may be applied):
@@ -439,6 +442,10 @@ class Observer:
                                                  _nan(values.get(name)), _nan(suggested.get(name)), axis, idx,
                                                  len(self.gain_names), autopilot_id)
         if res is None:
+            if self.reboots:                 # the ground station's rows of the boot before are void
+                for axis in range(3):
+                    self.gcs.mav.arc_autopilot_axis_send(boot_ms, axis, 0, *[math.nan] * 10,
+                                                         b"autopilot rebooted: learning afresh")
             return
         for axis in res["axes_out"]:
             self.gcs.mav.arc_autopilot_axis_send(boot_ms, axis["axis"], axis["flags"], *[_nan(axis[k]) for k in (

@@ -52,6 +52,9 @@ def test_a_rebooted_autopilot_is_learnt_afresh():
     assert "estimates started fresh" in told[-1] and "clock went from" in told[-1], told[-1]
     texts = gcs.texts()
     assert any(t.startswith("autopilot rebooted") for t in texts), texts
+    # until the new boot is identified, the ground station's axis rows say so: nothing of the old to apply
+    void = [m for m in gcs.of("ARC_AUTOPILOT_AXIS") if "rebooted" in m.reason]
+    assert void and all(m.flags == 0 and m.effectiveness != m.effectiveness for m in void)
     # the new boot was asked again: its parameters (told once per boot) and its streams
     assert len(re.findall(r"rate-controller and output-mapping parameters|parameters not read", lines)) >= 1
     assert any("interval of message" in line for line in asked)
