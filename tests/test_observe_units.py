@@ -68,11 +68,43 @@ def test_ring_keeps_the_newest_rows_in_order():
 
 
 @pytest.fixture(scope="module")
-def flight_log(tmp_path_factory):
-    flight = record_flight("hover", vehicle="hexa", duration=3.0, log_rate_hz=250.0)
+def hexa_flight():
+    return record_flight("hover", vehicle="hexa", duration=3.0, log_rate_hz=250.0)
+
+
+@pytest.fixture(scope="module")
+def flight_log(tmp_path_factory, hexa_flight):
     path = tmp_path_factory.mktemp("units") / "hexa.ulg"
-    write_log(flight, path)
+    write_log(hexa_flight, path)
     return path
+
+
+def test_a_dataflash_logs_events_give_the_ulogs_land_and_arming_state(hexa_flight, tmp_path):
+    """ArduCopter's EV records (ARMED, NOT_LANDED, LAND_COMPLETE, DISARMED) as the writer puts them
+    and identify's reader and the replay read them: the same flight, the same states as its ULog."""
+    from dataclasses import replace
+
+    from observe.arming import logged_arming
+
+    d = hexa_flight.data
+    n = len(d["t_us"])
+    armed, landed = d["armed"].copy(), d["landed"].copy()
+    landed[n - 150:] = True                            # touch-down, then disarmed
+    armed[n - 50:] = False
+    flight = replace(hexa_flight, data={**d, "armed": armed, "landed": landed})
+    logs = {s: tmp_path / f"flight{s}" for s in (".ulg", ".bin")}
+    for path in logs.values():
+        write_log(flight, path)
+    ulog, dataflash = read_log(logs[".ulg"]), read_log(logs[".bin"])
+    assert dataflash.airborne_source == ulog.airborne_source == "land_detector"
+    assert np.array_equal(dataflash.airborne, ulog.airborne)
+    assert np.array_equal(dataflash.airborne, armed & ~landed)
+    took_off = int(np.argmax(dataflash.airborne))
+    assert 0 < took_off < n - 150 and not dataflash.airborne[n - 150:].any()
+    assert np.array_equal(logged_arming(logs[".bin"], dataflash), armed)   # disarmed before the ARMED event
+    replay = Replay(dataflash, "ardupilot", armed=logged_arming(logs[".bin"], dataflash))
+    assert np.array_equal(replay.landed, landed)
+    assert "armed at 0.5 s" in replay.state_changes() and "disarmed at" in replay.state_changes()
 
 
 def _through_the_replay(samples, persona):
@@ -230,3 +262,45 @@ def test_the_fast_path_reads_what_pymavlink_reads(flight_log):
         fast = [(v.get_type(), FIELDS[v.get_type()](v)) for v in (view(f.msgid, f.payload) for f in reader.frames())]
         assert fast == slow and len(fast) >= 4
     assert view(mavlink.MAVLINK_MSG_ID_HEARTBEAT, bytes(9)) is None
+
+
+def test_a_boot_clock_going_back_is_a_reboot_and_a_late_datagram_is_not():
+    from observe.reboot import BootClock
+
+    clock = BootClock()
+    assert clock.see("ATTITUDE_QUATERNION", 100.0, 0.0) is None
+    assert clock.see("ATTITUDE_QUATERNION", 99.996, 0.01) is None          # one sample back: reordered
+    assert clock.see("ATTITUDE_QUATERNION", 100.02, 0.02) is None
+    reboot = clock.see("ATTITUDE_QUATERNION", 3.5, 0.03)
+    assert reboot is not None and "100.0 s to 3.5 s" in reboot.words
+    assert clock.see("HIGHRES_IMU", 3.6, 0.04) is None                      # afresh: the new boot's clocks
+    assert clock.see("ATTITUDE_QUATERNION", 3.52, 0.05) is None
+    # SERVO_OUTPUT_RAW's 32-bit microseconds wrap after 71.6 minutes: not a reboot
+    assert clock.see("SERVO_OUTPUT_RAW", 4294.96, 1.0) is None
+    assert clock.see("SERVO_OUTPUT_RAW", 0.03, 1.01) is None
+
+
+def test_a_reboot_while_the_link_was_lost_is_told_by_how_little_the_clock_advanced():
+    from observe.reboot import BootClock
+
+    clock = BootClock()
+    clock.see("ATTITUDE", 60.0, 100.0)
+    assert clock.see("ATTITUDE", 60.004, 104.0) is None      # a busy receiver reads old messages late
+    clock.link_lost()
+    assert clock.see("ATTITUDE", 64.0, 108.0) is None        # 4 s gone, 4 s on the clock: the same boot
+    clock.link_lost()
+    assert clock.see("ATTITUDE", 66.0, 400.0) is not None    # 292 s gone, 2 s on the clock: rebooted meanwhile
+
+
+def test_the_buffers_keep_nothing_of_the_message_that_tells_a_reboot():
+    buffers = StreamBuffers(60.0, 50.0)
+    old = mavlink.MAVLink_attitude_message(30_000, 0.0, 0.0, 0.0, 0.1, 0.2, 0.3)
+    new = mavlink.MAVLink_attitude_message(2_000, 0.0, 0.0, 0.0, 0.1, 0.2, 0.3)
+    assert buffers.add(old, 1.0) and buffers.reboot is None
+    assert not buffers.add(new, 1.1) and buffers.reboot is not None
+    assert buffers.rings["ATTITUDE"].count == 1
+    clock_only = StreamBuffers(60.0, 50.0)
+    clock_only.add(mavlink.MAVLink_system_time_message(0, 30_000), 1.0)
+    assert clock_only.reboot is None
+    clock_only.add(mavlink.MAVLink_system_time_message(0, 1_500), 1.5)
+    assert clock_only.reboot is not None and clock_only.reboot[0] == "SYSTEM_TIME"
