@@ -162,3 +162,27 @@ def test_mass_without_esc_is_reported_not_identifiable_and_kept_out_of_its_targe
     assert not s["targets"]["mass_within_1pct"] and s["targets"]["mass_within_1pct_where_identifiable"]
     vehicles.append(_entry(2, [0.1, 0.1, 0.1], esc=True, mass=-1.2))
     assert not fleet_summary(vehicles)["targets"]["mass_within_1pct_where_identifiable"]
+
+
+def test_without_esc_the_commanded_inertia_carries_each_axis_share_of_the_motor_gains():
+    # GIVEN the Hummingbird (quad plus: roll on rotors 2 and 4, pitch on 1 and 3) with unequal gains
+    from harness.fleet.run import commanded_scale
+    text = open("sim/vehicles/hummingbird.toml").read().replace("gain = 0.9", "gain = 1.0\ngains = [0.9, 1.1, 0.95, 1.05]")
+    config = load_vehicle_text(text, source="unequal")
+    # THEN without ESC telemetry roll sees (K2^2 + K4^2)/2, pitch (K1^2 + K3^2)/2, yaw the mean of all
+    # four (a yaw command moves every rotor); with ESC the onboard divides the gains out
+    roll, pitch, yaw = commanded_scale(config, esc=False)
+    assert roll == pytest.approx((1.1 ** 2 + 1.05 ** 2) / 2, rel=1e-9)
+    assert pitch == pytest.approx((0.9 ** 2 + 0.95 ** 2) / 2, rel=1e-9)
+    assert yaw == pytest.approx((0.9 ** 2 + 1.1 ** 2 + 0.95 ** 2 + 1.05 ** 2) / 4, rel=1e-9)
+    assert commanded_scale(config, esc=True) == [1.0, 1.0, 1.0]
+    # AND the entry compares the estimate with J / scale beside the physical J
+    draw = {"index": 0, "name": "v0", "esc": False}
+    result = {"inertia_true": [1.0, 1.0, 2.0], "inertia_estimate": [1.0 / roll, 1.0, 2.0 / yaw],
+              "inertia_error_pct": [100 * (1.0 / roll - 1), 0.0, 100 * (1.0 / yaw - 1)], "diverged": False}
+    entry = vehicle_entry(draw, result, damping_true=None, motor_tau_true=None, warnings=(),
+                          commanded_scale=[roll, pitch, yaw])
+    assert entry["inertia_commanded_error_pct"][0] == pytest.approx(0.0, abs=1e-9)
+    assert entry["inertia_commanded_error_pct"][1] == pytest.approx(100 * (pitch - 1), rel=1e-9)
+    summary = fleet_summary([entry])
+    assert summary["within_2pct"] == 0.0 and summary["within_2pct_commanded"] == 0.0   # pitch is 10 % off

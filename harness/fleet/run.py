@@ -53,6 +53,24 @@ def truth_figures(config) -> tuple[list[float] | None, float]:
     return list(model.damping(speeds)), tau
 
 
+def commanded_scale(config, esc: bool) -> list[float]:
+    """Per axis, the torque the rotors deliver per unit of the torque the onboard commands: the
+    diagonal of A diag(K_i^2) A^+ (A the rotors' allocation matrix, K_i the motors' gains), 1 on
+    every axis where ESC telemetry lets the onboard divide the gains out.  Without it the rates
+    see J / scale: the gains, and so the physical J, are in no measurement."""
+    import numpy as np
+    from sim.airframe import allocation_matrix
+
+    n = len(config.airframe.rotors)
+    gains = config.motors.gains or (config.motors.gain,) * n
+    if esc:
+        return [1.0, 1.0, 1.0]
+    af = config.airframe
+    a = allocation_matrix(af.rotors, af.kn, af.km)
+    m = a @ np.diag(np.square(np.asarray(gains, dtype=float))) @ np.linalg.pinv(a)
+    return [float(m[i, i]) for i in range(3)]
+
+
 def fly_vehicle(seed: int, index: int, duration: float = HOVER_DURATION_S, keep_dir: str | None = None,
                 wall_timeout: float = 900.0, params: dict | None = None) -> dict:
     """Draw vehicle ``index`` of fleet ``seed``, fly the hover scenario with it, return its entry.
@@ -80,7 +98,7 @@ def fly_vehicle(seed: int, index: int, duration: float = HOVER_DURATION_S, keep_
     warnings = monitor_warnings(telemetry.monitor_t, telemetry.monitor_flags, result["sim_time_s"])
     public = {k: v for k, v in result.items() if not k.startswith("_")}
     entry = vehicle_entry(vehicle.draw, public, damping_true=damping_true, motor_tau_true=tau_true,
-                          warnings=warnings)
+                          warnings=warnings, commanded_scale=commanded_scale(config, bool(vehicle.draw.get("esc"))))
     entry["cpu_time_s"] = _children_cpu_s() - cpu_before
     return entry
 

@@ -65,16 +65,24 @@ MASS_WITHOUT_ESC = ("no ESC telemetry: the motor gain and the mass are one quant
                     "weigh the vehicle and run the kn calibration")
 
 
-def vehicle_entry(draw: dict, result: dict, *, damping_true, motor_tau_true, warnings) -> dict:
+def vehicle_entry(draw: dict, result: dict, *, damping_true, motor_tau_true, warnings,
+                  commanded_scale=None) -> dict:
     """One vehicle's object of the fleet JSON from its draw and its hover's scenario result.
 
     damping_true / motor_tau_true: the scenario result's where it has them, else the given ones.
+    commanded_scale: per axis, the torque the rotors deliver per unit of commanded torque (1 where
+    the onboard divides the motors' gains out, i.e. with ESC telemetry); the inertia the commanded
+    torque sees is J / scale (``inertia_commanded_*``, reported beside the physical one).
     Estimates the scenario result does not carry are None."""
     damping_true = result.get("damping_true", damping_true)
     motor_tau_true = result.get("motor_tau_true", motor_tau_true)
     damping_est = result.get("damping_estimate")
     tau_est = result.get("motor_tau_estimate")
     errors = result.get("inertia_error_pct")
+    truth, estimate = result.get("inertia_true"), result.get("inertia_estimate")
+    commanded = ([j / k for j, k in zip(truth[:3], commanded_scale)]
+                 if truth and commanded_scale else (list(truth[:3]) if truth else None))
+    commanded_errors = relative_error_pct(estimate[:3] if estimate else None, commanded)
     return _json_safe({
         "index": draw["index"],
         "name": draw["name"],
@@ -83,6 +91,9 @@ def vehicle_entry(draw: dict, result: dict, *, damping_true, motor_tau_true, war
         "inertia_estimate": result.get("inertia_estimate"),
         "inertia_error_pct": errors,
         "worst_inertia_error_pct": worst_abs((errors or [])[:3]),
+        "inertia_commanded_true": commanded,
+        "inertia_commanded_error_pct": commanded_errors,
+        "worst_inertia_commanded_error_pct": worst_abs(commanded_errors or []),
         "damping_true": damping_true,
         "damping_estimate": damping_est,
         "damping_error_pct": relative_error_pct(damping_est, damping_true),
@@ -180,11 +191,16 @@ def fleet_summary(vehicles: list[dict]) -> dict:
         "damping_within_30pct": _all_within(damping_errors, TARGET_DAMPING_PCT),
         "no_late_warnings": not any(v["warnings"] for v in vehicles),
     }
+    commanded = [v.get("worst_inertia_commanded_error_pct") if not v["diverged"] else None for v in vehicles]
     return {
         "count": n,
         "within_2pct": within(2.0),
         "within_5pct": within(5.0),
         "within_10pct": within(10.0),
+        # the inertia as the commanded torque sees it (docs/fleet.md): what the rates determine
+        # where no ESC telemetry measures the motors' gains
+        "within_2pct_commanded": _fraction(w is not None and w <= 2.0 for w in commanded) if n else None,
+        "within_5pct_commanded": _fraction(w is not None and w <= 5.0 for w in commanded) if n else None,
         "worst_inertia_error_pct": max(known_worst) if known_worst else None,
         "worst_mass_error_pct": max(known_mass) if known_mass else None,
         "worst_mass_error_pct_where_identifiable": max(mass_identifiable) if mass_identifiable else None,
