@@ -70,16 +70,16 @@ def test_a_larger_gamma_never_exceeds_the_bound_on_a_lagged_vehicle():
 # ---------------------------------------------------------------- gain updates in flight
 
 # The values a user may send, per parameter: the table's range where a flight can learn at all
-# (Gamma below 0.3 does not converge within the manoeuvre; ARC_CTRL 0 stops adaptation; ARC_MOD 1,
-# the dead-zone at its default 0.05 rad/s, stops learning from zero in flight, docs/adaptation.md;
-# ARC_MOT_TAU within 5 % of this vehicle's motors: 10 % off
-# biases the estimate by about 2 %, docs/adaptation.md, ARC_REF_TAU a flyable reference).  ARC_DZ,
-# ARC_SIGMA and ARC_GAMMA_RLS act only with their modification or the composite law: at the
-# defaults the update must simply be harmless.
+# (Gamma below 0.3 does not converge within the manoeuvre; ARC_CTRL 0 stops adaptation; K from a
+# tenth to ten times a rate loop's usual gain, 0.3 to 3 N m/(rad/s) on this vehicle (the table's
+# 100 is a limit, not a rate loop that flies 50 ms motors); ARC_MOT_TAU within 5 % of this
+# vehicle's motors: 10 % off biases the estimate by about 2 %, docs/adaptation.md, ARC_REF_TAU a
+# flyable reference).  ARC_DZ, ARC_SIGMA and ARC_GAMMA_RLS act only with their modification or
+# the composite law: at the defaults the update must simply be harmless.
 DRAWS = {
     "ARC_GAMMA": lambda rnd: 10 ** rnd.uniform(math.log10(0.3), 3.0),
-    "ARC_K": lambda rnd: 10 ** rnd.uniform(math.log10(0.3), math.log10(1.5)),
-    "ARC_MOD": lambda rnd: rnd.choice([0, 2, 3, 4]),
+    "ARC_K": lambda rnd: 10 ** rnd.uniform(math.log10(0.3), math.log10(3.0)),
+    "ARC_MOD": lambda rnd: rnd.choice([0, 1, 2, 3, 4]),
     "ARC_DZ": lambda rnd: rnd.uniform(0.0, 10.0),
     "ARC_SIGMA": lambda rnd: rnd.uniform(0.0, 100.0),
     "ARC_CTRL": lambda rnd: rnd.choice([1, 2]),

@@ -54,6 +54,7 @@ def test_gamma_175_sent_during_the_calibration_learns_within_2_percent(at, tmp_p
             return v.t_vehicle >= 40.0
         assert station.wait(done, timeout=300.0)
         j = v.inertia_estimate()
+        print(f"ARC_GAMMA 1.75 at {at:.0f} s: J error", [round(100.0 * (a / t - 1.0), 2) for a, t in zip(j, TRUTH_J)], "%")
         texts = [m.text for m in v.messages]
         assert not any("drift" in t or "bursting" in t for t in texts), texts
         for k in range(3):
