@@ -56,3 +56,27 @@ def test_no_torque_bound_flag_on_the_ground_nor_in_the_calibrated_hover():
     # the flag itself still works: with the prior box the same hover is flagged
     prior = core.torque_bound.check(0.01, list(core.mrac.estimate), 0.0, 0.0, core.thrust)
     assert prior.bound > prior.available
+
+
+def test_during_the_manoeuvre_the_bound_takes_the_reference_of_the_axes_still_to_come():
+    from onboard.node.telemetry import torque_bound_check
+    f = Flight("hummingbird", seed=3)
+    core = f.core
+    f.run(30.0, until=lambda fl: fl.core.supervisor.calibrating)
+    man = core.manoeuvre
+    yaw_start = next(s for a, s, _e in man.windows() if a == 2)
+    f.run(yaw_start + 0.3 - core.supervisor.calibration_time(core.t))
+    assert core.supervisor.calibrating and man.setpoint(core.supervisor.calibration_time(core.t))[2] != 0.0
+    bound, _ = torque_bound_check(core)
+    est = [max(x, 1e-9) for x in core.mrac.estimate]
+    box = learnt_box(core.excitation.converged, est, core.torque_bound)
+    m1 = core.drift.fast_rms
+    eta1 = max(max(abs(x) for x in core.rate_des), man.amplitude[2])
+
+    def with_eta2(eta2):
+        return core.torque_bound.check(m1, est, eta1, eta2, core.thrust, box).bound
+    # THEN in the yaw window the bound is the yaw doublet's (amplitude 2 pi A / P of yaw alone),
+    # below the one that would still count the roll doublet's four times larger acceleration
+    yaw_only = with_eta2(2.0 * math.pi * man.amplitude[2] / man.period[2])
+    assert bound == yaw_only
+    assert bound < with_eta2(max(2.0 * math.pi * a / p for a, p in zip(man.amplitude, man.period)))

@@ -127,10 +127,17 @@ def torque_bound_check(core) -> tuple[float, float]:
     give at the current thrust: (bound, available) in Nm (telemetry rate, not per step)."""
     e = core.rate_ctrl.error
     eta1 = max(abs(x) for x in core.rate_des) if core.rate_des else 0.0
+    # the bound holds from now on, so during the manoeuvre the reference bounds are those of the
+    # axes still to come (it excites one axis at a time: the roll doublet's acceleration does not
+    # belong to the bound of the yaw window, where a weak yaw axis limits the ball)
+    man = core.manoeuvre
+    ahead = ()
     if core.supervisor.calibrating:
-        man = core.manoeuvre
-        eta1 = max(eta1, max(man.amplitude))
-        eta2 = max(2.0 * math.pi * a / per for a, per in zip(man.amplitude, man.period))
+        now = core.supervisor.calibration_time(core.t)
+        ahead = [a for a, _start, end in man.windows() if end > now]
+    if ahead:
+        eta1 = max(eta1, max(man.amplitude[a] for a in ahead))
+        eta2 = max(2.0 * math.pi * man.amplitude[a] / man.period[a] for a in ahead)
     else:
         eta2 = eta1 / core.params["ARC_REF_TAU"]
     est = [max(x, 1e-9) if i < 3 else x for i, x in enumerate(core.mrac.estimate)]
