@@ -3,9 +3,9 @@
 Nothing here re-implements an estimator: the per-axis effectiveness, lag, damping and bias come
 from ``onboard.estimation.actuator_lag_from_rates.ActuatorLagFromRates`` (its eq. 1-4), the hover
 thrust and the mass from ``onboard.estimation.mass_estimator.MassEstimator`` (RLS, thesis eq. 6.7
-in its specific-force form), the thrust constant from ``calibrate_kn`` (eq. 6.13), the motor
-time constant from ``onboard.estimation.motor_lag.MotorLagEstimator``. What is added is what a
-log needs and an onboard does not:
+in its specific-force form), the thrust constant from ``calibrate_kn`` (eq. 6.13); the motor
+time constant from ``onboard.estimation.motor_lag.MotorLagEstimator`` is in identify.esc_lag. What
+is added is what a log needs and an onboard does not:
 
 * a uniform time base: the estimators run at a fixed step, so the samples are resampled at the
   log's median rate (the gyro linearly, the command held: the autopilot holds it over a step);
@@ -30,13 +30,12 @@ import numpy as np
 
 from onboard.estimation.actuator_lag_from_rates import ActuatorLagFromRates, filter_coefficients
 from onboard.estimation.mass_estimator import MassEstimator, MassMode, calibrate_kn
-from onboard.estimation.motor_lag import MotorLagEstimator
 from identify.output_error import instrumental_curve, output_error_fit
 
 __all__ = ["G_DEFAULT", "AxisFitResult", "HoverFit", "RatesFit", "Uniform", "filter_bandwidth_hz", "fit_hover_form",
            "hold_fraction",
            "split_halves", "fit_hover_thrust",
-           "fit_mass", "fit_motor_lag", "fit_rates", "kn_from_hover", "resample"]
+           "fit_mass", "fit_rates", "kn_from_hover", "resample"]
 
 BLOCK_S = 2.0            # s of airborne time per held-out block
 G_DEFAULT = 9.80665
@@ -611,19 +610,3 @@ def kn_from_hover(sum_n2: np.ndarray, accel: np.ndarray, airborne: np.ndarray, m
     # calibrate_kn's average m g / mean(S) with each sample's S scaled to the hover (S g / f_z)
     samples = [(s * g / f, 1.0) for s, f in zip(sum_n2[m].tolist(), fz[m].tolist())]
     return calibrate_kn(samples, mass, g)
-
-
-def fit_motor_lag(motors: np.ndarray, esc_rad_s: np.ndarray, max_speed: float, airborne: np.ndarray,
-                  dt: float):
-    """Per-motor and vehicle time constant from commanded (motors x max_speed) and ESC speeds."""
-    m = motors.shape[1]
-    est = MotorLagEstimator(m, max_speed, forgetting_time=1e9)
-    have = np.isfinite(esc_rad_s).all(axis=1) & airborne
-    cmd = np.nan_to_num(motors * max_speed).tolist()
-    meas = esc_rad_s.tolist()
-    flags = have.tolist()
-    for c, n, f in zip(cmd, meas, flags):
-        if f:
-            est.update(n)
-        est.predict(c, dt)
-    return est.estimate()

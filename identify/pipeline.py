@@ -24,10 +24,11 @@ import numpy as np
 
 from identify.logs.common import MissingData, px4_geometry
 from identify.fit import G_DEFAULT, HoverFit, RatesFit, fit_hover_thrust, fit_hover_form, fit_mass, \
-    fit_motor_lag, fit_rates, hold_fraction, kn_from_hover, resample
+    fit_rates, hold_fraction, kn_from_hover, resample
+from identify.esc_lag import fit_motor_lag
 from identify.model import AxisModel, LogSamples
 from identify.segments import airborne_segments, refine_airborne
-from identify.verdict import axis_models, hover_verdict, suggestions
+from identify.verdict import LAG_MIN_PERIODS, axis_models, hover_verdict, suggestions
 
 __all__ = ["Identification", "identify_samples", "px4_geometry"]
 
@@ -187,11 +188,21 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
                     mass_est["note"] = ("from the commanded speeds: the motors' true gains are not logged, a mean "
                                         "gain off by 1 % puts the mass 2 % off")
         if s.esc_rad_s is not None and s.motors is not None and s.esc_rad_s.shape[1] == s.motors.shape[1]:
-            held = (1.0 - hold) * s.motors + hold * np.vstack([s.motors[1:], s.motors[-1:]])
-            ml = fit_motor_lag(held, s.esc_rad_s, airframe.max_speed, airborne, dt)
+            ml, taken = fit_motor_lag(s.motors, s.esc_rad_s, airframe.max_speed, airborne, dt, hold, loop_rate)
             v = ml.vehicle
-            motor_tau = {"value": _num(v.time_constant if v.identified else v.best_fit), "identified": v.identified,
-                         "rel_std": _num(v.rel_std), "reason": v.reason, "source": "ESC speeds"}
+            t_fit = v.time_constant if v.identified else v.best_fit
+            ok, reason = v.identified, v.reason
+            if ok and t_fit < LAG_MIN_PERIODS * dt:
+                # the logged command is a snapshot held over the period: a lag shorter than that hold
+                # is not told apart from it, however many ESC samples there are
+                ok, reason = False, (f"the log's rate ({1.0 / dt:.0f} Hz) is too low for the lag: a time constant "
+                                     f"below {LAG_MIN_PERIODS:.0f} sample periods ({1000 * LAG_MIN_PERIODS * dt:.0f} "
+                                     f"ms) cannot be told from the command's hold (fit: {1000 * t_fit:.0f} ms)")
+            motor_tau = {"value": _num(t_fit), "identified": ok, "rel_std": _num(v.rel_std), "reason": reason,
+                         "source": "ESC speeds"}
+            if taken > 0.0:
+                notes.append(f"motor lag from the ESC speeds: the share of the logged outputs' snapshot noise "
+                             f"({taken:.1f} rad/s rms) the motors never saw taken out")
     if motor_tau is None:
         lags = [m for m in models if m.identified["lag"]]
         motor_tau = ({"value": _num(float(np.median([m.time_constant_s for m in lags]))), "identified": True,

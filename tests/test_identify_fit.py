@@ -157,3 +157,68 @@ def test_a_lag_the_log_does_not_identify_is_assumed_not_taken_as_none():
     assert not checks["roll"]["passed"] and checks["roll"]["rise_time_s"] > 0.14 * 1.2
     _, px4 = design_px4(unknown)
     assert any("assumes 80 ms" in text for text in px4["roll"]["assumptions"])
+
+
+def test_white_response_power_is_the_sum_of_squares_of_the_held_models_impulse_response():
+    from identify.esc_lag import white_response_power
+    dt, hold = 0.004, 0.375
+    for tau in (0.005, 0.03, 0.15):
+        a = 1.0 - math.exp(-dt / tau)
+        w = np.zeros(2000)
+        w[1] = 1.0
+        x = (1.0 - hold) * w + hold * np.concatenate([w[1:], [0.0]])
+        m, total = 0.0, 0.0
+        for xk in x:                     # MotorLagEstimator's eq. 1, step by step
+            total += m * m
+            m += a * (xk - m)
+        assert white_response_power([tau], dt, hold)[0] == pytest.approx(total, rel=1e-9)
+
+
+def _snapshot_flight(tau, seconds=24.0, loop_hz=1000, log_hz=250, esc_hz=31.0, noise=0.05, seed=5):
+    """Two motors of time constant ``tau`` driven at ``loop_hz`` by a manoeuvre plus white noise (a
+    rate loop answering the gyro's noise), logged as snapshots at ``log_hz``, ESC speeds at ``esc_hz``."""
+    rng = np.random.default_rng(seed)
+    n = int(seconds * loop_hz)
+    t = np.arange(n) / loop_hz
+    base = 0.5 + 0.08 * np.column_stack([np.sin(2 * math.pi * 0.9 * t), np.sin(2 * math.pi * 1.7 * t + 1.0)])
+    step = 0.06 * np.sign(np.sin(2 * math.pi * 0.35 * t))[:, None]
+    cmd = base + step + noise * rng.standard_normal((n, 2))
+    a = 1.0 - math.exp(-1.0 / (loop_hz * tau))
+    speed = np.empty_like(cmd)
+    s = cmd[0].copy()
+    for k in range(n):                   # the speed before the step's command acts
+        speed[k] = s
+        s = s + a * (cmd[k] - s)
+    r = loop_hz // log_hz
+    log_cmd, log_speed, log_t = cmd[::r], speed[::r], t[::r]
+    esc = np.full(log_speed.shape, np.nan)
+    last = -1.0
+    for k, tk in enumerate(log_t):
+        if tk - last >= 1.0 / esc_hz - 1e-9:
+            esc[k] = log_speed[k]
+            last = tk
+    return log_cmd, esc, np.ones(len(log_t), dtype=bool), 1.0 / log_hz
+
+
+def test_the_motor_lag_from_snapshots_takes_out_the_noise_the_motors_never_saw():
+    from identify.esc_lag import fit_motor_lag
+    # GIVEN 10 ms motors whose 1 kHz commands carry white noise, logged at 250 Hz with ESC at 31 Hz
+    tau = 0.010
+    motors, esc, air, dt = _snapshot_flight(tau)
+    hold = hold_fraction(250.0, 1000.0)
+    fixed, taken = fit_motor_lag(motors, esc, 1.0, air, dt, hold, 1000.0)
+    # the same fit without the correction (a loop at the log's rate: nothing aliased)
+    plain, none = fit_motor_lag(motors, esc, 1.0, air, dt, hold, 250.0)
+    # THEN the uncorrected fit prefers the smoothed answer, the corrected one the motors' T
+    assert none == 0.0 and taken > 0.0
+    assert plain.vehicle.best_fit > 1.6 * tau
+    assert fixed.vehicle.identified
+    assert fixed.vehicle.time_constant == pytest.approx(tau, rel=0.2)
+
+
+def test_without_the_loop_rate_a_motor_lag_the_snapshot_noise_moves_is_not_identified():
+    from identify.esc_lag import fit_motor_lag
+    motors, esc, air, dt = _snapshot_flight(0.010)
+    got, _ = fit_motor_lag(motors, esc, 1.0, air, dt, 0.5, None)
+    assert not got.vehicle.identified
+    assert "loop rate is not in the log" in got.vehicle.reason, got.vehicle.reason
