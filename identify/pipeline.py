@@ -30,7 +30,7 @@ from identify.model import AxisModel, LogSamples
 from identify.segments import airborne_segments, refine_airborne
 from identify.verdict import LAG_MIN_PERIODS, axis_models, hover_verdict, suggestions
 
-__all__ = ["Identification", "identify_samples", "px4_geometry"]
+__all__ = ["Identification", "esc_gains", "identify_samples", "px4_geometry"]
 
 
 @dataclass(frozen=True)
@@ -132,7 +132,7 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
             torque_hold = hold
             if airframe is not None:
                 speeds = mot * airframe.max_speed
-                gains = _esc_gains(s, airframe, airborne)
+                gains = esc_gains(s, airframe, airborne)
                 if gains is not None:
                     # a motor reaches K_i of its command (or the autopilot divides K_i out of its
                     # outputs): each motor's thrust is kn (K_i u_i n_max)^2, K_i from its ESC speeds
@@ -308,7 +308,7 @@ def _loop_rate_hz(parameters: dict) -> float | None:
     return None
 
 
-def _esc_gains(s: LogSamples, airframe, airborne) -> np.ndarray | None:
+def esc_gains(s: LogSamples, airframe, airborne) -> np.ndarray | None:
     """Per motor, its mean ESC speed over its mean commanded speed (u max_speed) while airborne:
     the steady-state gain K_i (the lag does not change the means of a hover); None without ESC."""
     if s.esc_rad_s is None or s.motors is None or s.esc_rad_s.shape != s.motors.shape:

@@ -12,7 +12,7 @@ from identify.gains import AP_AXIS, PX4_AXIS, PX4_DGYRO_CUTOFF_HZ, PX4_RISE_TIME
     closed_loop_check, design_ardupilot, design_px4
 from identify.logs.mavlink_messages import RotorModel, rotor_model_from_params, samples_from_messages
 from identify.model import AXES
-from identify.pipeline import _esc_gains, identify_samples      # the motor gains as arc-identify measures them
+from identify.pipeline import esc_gains, identify_samples      # the motor gains as arc-identify measures them
 from identify.segments import refine_airborne
 
 __all__ = ["current_pid", "identify_and_suggest", "motor_gains_from_esc", "rotor_model"]
@@ -39,7 +39,7 @@ def motor_gains_from_esc(samples, airframe):
         return None
     airborne = refine_airborne(samples.t_s, samples.thrust, samples.accel, samples.airborne) \
         if np.isfinite(samples.accel).any() else samples.airborne
-    gains = _esc_gains(samples, airframe, airborne)
+    gains = esc_gains(samples, airframe, airborne)
     return gains if gains is not None and np.all(np.isfinite(gains)) and np.all(gains > 0.0) else None
 
 
