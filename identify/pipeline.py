@@ -117,7 +117,25 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
             hover = fit_hover_form(s.t_s, s.thrust, s.tilt_cos, airborne, dt, g)
     hv = hover_verdict(hover, airborne_s)
 
-    inertia = kn = mass_est = motor_tau = None
+    mass_est = motor_tau = None
+    if (airframe is not None and airborne_s > 0.0 and s.esc_rad_s is not None and s.motors is not None
+            and s.esc_rad_s.shape[1] == s.motors.shape[1]):
+        ml, taken = fit_motor_lag(s.motors, s.esc_rad_s, airframe.max_speed, airborne, dt, hold, loop_rate)
+        v = ml.vehicle
+        t_fit = v.time_constant if v.identified else v.best_fit
+        ok, reason = v.identified, v.reason
+        if ok and t_fit < LAG_MIN_PERIODS * dt:
+            # the logged command is a snapshot held over the period: a lag shorter than that hold
+            # is not told apart from it, however many ESC samples there are
+            ok, reason = False, (f"the log's rate ({1.0 / dt:.0f} Hz) is too low for the lag: a time constant "
+                                 f"below {LAG_MIN_PERIODS:.0f} sample periods ({1000 * LAG_MIN_PERIODS * dt:.0f} "
+                                 f"ms) cannot be told from the command's hold (fit: {1000 * t_fit:.0f} ms)")
+        motor_tau = {"value": _num(t_fit), "identified": ok, "rel_std": _num(v.rel_std), "reason": reason,
+                     "source": "ESC speeds"}
+        if taken > 0.0:
+            notes.append(f"motor lag from the ESC speeds: the share of the logged outputs' snapshot noise "
+                         f"({taken:.1f} rad/s rms) the motors never saw taken out")
+    inertia = kn = None
     inertia_fit = inertia_models = None
     if mass is not None and rates is not None:
         if absolute_cmd and hover is not None and hv["identified"]:
@@ -138,12 +156,17 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
                     # outputs): each motor's thrust is kn (K_i u_i n_max)^2, K_i from its ESC speeds
                     speeds = speeds * gains
                     notes.append("motor gains from the ESC speeds: " + ", ".join(f"{k:.3f}" for k in gains))
-                lag = _rates_lag(models)
+                lag, lag_src = _rates_lag(models), "the rates' lag"
+                if lag is None and motor_tau is not None and motor_tau["identified"]:
+                    # the rates' lag is the one to align the torque with the gyro (it holds the
+                    # sensor's delays too: drawn ESC vehicles' inertia 1-2 % lower with the ESC's
+                    # lag); where no axis tells it, the ESC speeds' lag of the same outputs
+                    lag, lag_src = motor_tau["value"], "the ESC speeds' lag"
                 if lag is not None:
                     speeds = _rotor_speeds(s.t_s, speeds, lag, hold)
                     torque_hold = 0.0       # the speeds are a smooth response now, not held commands
                     notes.append(f"rotor speeds for the inertia: each output through a {1000 * lag:.1f} ms lag "
-                                 "(the rates' lag), then squared")
+                                 f"({lag_src}), then squared")
                 speeds2 = speeds ** 2
             else:
                 f = s.parameters.get("THR_MDL_FAC", 0.0)
@@ -187,22 +210,6 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
                     # motors' mean K^2 away from it is 1 % of mass (drawn motors 4-9 % apart: 3-15 %)
                     mass_est["note"] = ("from the commanded speeds: the motors' true gains are not logged, a mean "
                                         "gain off by 1 % puts the mass 2 % off")
-        if s.esc_rad_s is not None and s.motors is not None and s.esc_rad_s.shape[1] == s.motors.shape[1]:
-            ml, taken = fit_motor_lag(s.motors, s.esc_rad_s, airframe.max_speed, airborne, dt, hold, loop_rate)
-            v = ml.vehicle
-            t_fit = v.time_constant if v.identified else v.best_fit
-            ok, reason = v.identified, v.reason
-            if ok and t_fit < LAG_MIN_PERIODS * dt:
-                # the logged command is a snapshot held over the period: a lag shorter than that hold
-                # is not told apart from it, however many ESC samples there are
-                ok, reason = False, (f"the log's rate ({1.0 / dt:.0f} Hz) is too low for the lag: a time constant "
-                                     f"below {LAG_MIN_PERIODS:.0f} sample periods ({1000 * LAG_MIN_PERIODS * dt:.0f} "
-                                     f"ms) cannot be told from the command's hold (fit: {1000 * t_fit:.0f} ms)")
-            motor_tau = {"value": _num(t_fit), "identified": ok, "rel_std": _num(v.rel_std), "reason": reason,
-                         "source": "ESC speeds"}
-            if taken > 0.0:
-                notes.append(f"motor lag from the ESC speeds: the share of the logged outputs' snapshot noise "
-                             f"({taken:.1f} rad/s rms) the motors never saw taken out")
     if motor_tau is None:
         lags = [m for m in models if m.identified["lag"]]
         motor_tau = ({"value": _num(float(np.median([m.time_constant_s for m in lags]))), "identified": True,
