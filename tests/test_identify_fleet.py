@@ -51,6 +51,11 @@ def test_compare_fails_what_is_off_target():
     assert compare(seen, truth, 50.0)["checks"]["lag"] and not compare(seen, truth, 50.0)["lag_not_identifiable"]
     wrong = {**good, "axes": {**good["axes"], "roll": {**axis, "lag_identified": True, "lag_s": 0.07}}}
     assert not compare(wrong, truth, 50.0)["checks"]["lag"]
+    # and the motor time constant from the ESC speeds: 70 ms identified for 50 fails, not identified passes
+    esc_wrong = {**good, "motor_time_constant": {"value": 0.07, "identified": True, "source": "ESC speeds"}}
+    assert not compare(esc_wrong, truth, 50.0)["checks"]["lag"]
+    esc_unsure = {**good, "motor_time_constant": {"value": 0.07, "identified": False, "source": "ESC speeds"}}
+    assert compare(esc_unsure, truth, 50.0)["checks"]["lag"]
     assert not compare(good, {**truth, "effectiveness": [100.0, 100.0, 11.7]}, 50.0)["passed"]
 
 

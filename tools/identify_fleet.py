@@ -11,9 +11,10 @@ VEHICLE --mass M`` does (identify.pipeline.identify_samples) and compared with w
 
   250 Hz: inertia within 5 % per axis, the motor time constant within 30 %, the hover thrust within
           1 %, the mass (from the airframe's kn) within 2 %, the held-out R^2 >= 0.9 on every axis;
-   50 Hz: the effectiveness within 10 % per axis; the lag reported not identifiable or, where a
-          50 Hz log fixes it (motors slower than two periods, 40 ms), within 30 % of the drawn T
-          (``lag``; ``lag_not_identifiable`` counts the logs that report none on any axis).
+   50 Hz: the effectiveness within 10 % per axis; the lag of each axis and the motor time constant
+          (from the ESC speeds where logged) reported not identifiable or, where a 50 Hz log fixes
+          them (motors slower than two periods, 40 ms), within 30 % of the drawn T (``lag``;
+          ``lag_not_identifiable`` counts the logs that report no axis lag).
 
 The truths: inertia the parts' (diagonal about the CoM); motor T the drawn mean time constant; the
 hover thrust the normalised command that holds the true weight: with ESC telemetry (the onboard
@@ -133,8 +134,12 @@ def compare(result: dict, truth: dict, rate_hz: float) -> dict:
         # two log periods), within the motor target of the drawn T: never a wrong lag
         out["lag_s"] = [a["lag_s"] if a["lag_identified"] else None for a in axes]
         out["lag_not_identifiable"] = all(not a["lag_identified"] and a["lag_s"] is None for a in axes)
+        # the motor time constant too (from the ESC speeds where logged): not identified, or right
+        mt = result.get("motor_time_constant") or {}
+        out["motor_tau"] = mt.get("value") if mt.get("identified") else None
+        out["motor_tau_source"] = mt.get("source")
         checks["lag"] = all(lag is None or abs(_pct(lag, truth["motor_tau"])) <= TARGETS_250["motor_tau_pct"]
-                            for lag in out["lag_s"])
+                            for lag in out["lag_s"] + [out["motor_tau"]])
     out["checks"] = checks
     out["passed"] = all(checks.values())
     return out
