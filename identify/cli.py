@@ -50,7 +50,15 @@ def _load_airframe(path: str):
         raise ValueError(f"{path}: {exc}") from None
     with open(path, "rb") as f:
         doc = tomllib.load(f)
-    gain = doc.get("motors", {}).get("gain") if isinstance(doc.get("motors"), dict) else None
+    motors = doc.get("motors") if isinstance(doc.get("motors"), dict) else {}
+    gains = motors.get("gains")
+    if gains is not None:
+        # per-motor gains (a thrust stand per motor): the mass and the inertia weigh each motor by its own
+        if not (isinstance(gains, list) and len(gains) == airframe.n_rotors
+                and all(isinstance(k, (int, float)) and math.isfinite(k) and k > 0.0 for k in gains)):
+            raise ValueError(f"{path}: [motors] gains must be {airframe.n_rotors} positive numbers, one per rotor")
+        return airframe, tuple(float(k) for k in gains)
+    gain = motors.get("gain")
     return airframe, (float(gain) if gain is not None else None)
 
 
@@ -132,7 +140,7 @@ def main(argv=None) -> int:
     if args.mass is not None and not (math.isfinite(args.mass) and args.mass > 0.0):
         return _fail(2, f"--mass must be a finite mass > 0 kg, got {args.mass!r}")
     motor_gain = args.motor_gain if args.motor_gain is not None else (gain if gain is not None else 1.0)
-    if not (math.isfinite(motor_gain) and motor_gain > 0.0):
+    if not isinstance(motor_gain, tuple) and not (math.isfinite(motor_gain) and motor_gain > 0.0):
         return _fail(2, f"--motor-gain must be finite and > 0, got {motor_gain!r}")
     try:
         samples = read_log(args.log)

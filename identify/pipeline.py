@@ -78,10 +78,11 @@ def _axis_json(m: AxisModel) -> dict:
     }
 
 
-def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None, motor_gain: float = 1.0,
+def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None, motor_gain=1.0,
                      g: float = G_DEFAULT) -> Identification:
     """Everything a log tells; ``airframe`` an onboard.airframe.Airframe, ``mass`` kg, ``motor_gain``
-    the motors' K (speed reached per speed commanded; the vehicle file's [motors] gain)."""
+    the motors' K (speed reached per speed commanded), one for all or one per rotor (the vehicle
+    file's [motors] gain or gains)."""
     dt = 1.0 / s.rate_hz if s.rate_hz > 0 else math.nan
     notes = list(s.notes)
     rotors = km = None
@@ -151,7 +152,13 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
             if airframe is not None:
                 speeds = mot * airframe.max_speed
                 gains = esc_gains(s, airframe, airborne)
-                if gains is not None:
+                if gains is None and np.ndim(motor_gain) == 1 and len(motor_gain) == airframe.n_rotors:
+                    # no ESC telemetry, the airframe's own per-motor gains: each rotor's torque weighed
+                    # by its K_i^2 (kn is calibrated after, so only their ratios count). A drawn long
+                    # quad without ESC, gains 0.98-1.05: pitch inertia -7.5 % with one gain, -4.3 % with its own
+                    speeds = speeds * np.asarray(motor_gain, dtype=float)
+                    notes.append("motor gains from the airframe file: " + ", ".join(f"{k:.3f}" for k in motor_gain))
+                elif gains is not None:
                     # a motor reaches K_i of its command (or the autopilot divides K_i out of its
                     # outputs): each motor's thrust is kn (K_i u_i n_max)^2, K_i from its ESC speeds
                     speeds = speeds * gains
@@ -192,8 +199,10 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
             thrust_n = airframe.kn * np.sum(s.esc_rad_s ** 2, axis=1)
             src = "ESC speeds"
         elif s.motors is not None and s.motors.shape[1] == airframe.n_rotors:
-            thrust_n = airframe.kn * np.sum((motor_gain * s.motors * airframe.max_speed) ** 2, axis=1)
-            src = f"commanded speeds x motor gain {motor_gain:g}"
+            gains = np.broadcast_to(np.asarray(motor_gain, dtype=float), (airframe.n_rotors,))
+            thrust_n = airframe.kn * np.sum((gains * s.motors * airframe.max_speed) ** 2, axis=1)
+            src = ("commanded speeds x motor gain " + (f"{motor_gain:g}" if np.ndim(motor_gain) == 0 else
+                   "per motor " + ", ".join(f"{k:g}" for k in gains)))
         else:
             thrust_n = None
         if thrust_n is not None:

@@ -222,3 +222,37 @@ def test_without_the_loop_rate_a_motor_lag_the_snapshot_noise_moves_is_not_ident
     got, _ = fit_motor_lag(motors, esc, 1.0, air, dt, 0.5, None)
     assert not got.vehicle.identified
     assert "loop rate is not in the log" in got.vehicle.reason, got.vehicle.reason
+
+
+def _per_motor_vehicle(tmp_path, gains_line):
+    from sim.vehicle_file import shipped_vehicle
+    text = open(shipped_vehicle("hummingbird")).read()
+    assert "[motors]" in text
+    path = tmp_path / "v.toml"
+    path.write_text(text.replace("[motors]", "[motors]\n" + gains_line, 1))
+    return path
+
+
+def test_per_motor_gains_of_the_airframe_file_weigh_each_motor_in_the_mass(tmp_path):
+    from identify.cli import _load_airframe
+    from identify.pipeline import identify_samples
+    gains = (0.92, 1.0, 1.05, 0.97)
+    airframe, got = _load_airframe(str(_per_motor_vehicle(tmp_path, f"gains = {list(gains)}")))
+    assert got == gains
+    with pytest.raises(ValueError, match="one per rotor"):
+        _load_airframe(str(_per_motor_vehicle(tmp_path, "gains = [1.0, 1.0]")))
+    # GIVEN a hover in which each motor's command carries 1 / K_i (the rate loop evens the thrusts)
+    mass, n = 0.5, 2000
+    t = np.arange(n) / 50.0
+    share = mass * 9.80665 / (airframe.n_rotors * airframe.kn)          # (K_i u_i n_max)^2 per rotor
+    motors = np.tile([math.sqrt(share) / (k * airframe.max_speed) for k in gains], (n, 1))
+    motors *= 1.0 + 0.01 * np.sin(2 * math.pi * 0.3 * t)[:, None]
+    accel = np.column_stack([np.zeros(n), np.zeros(n), -9.80665 * (1.0 + 0.01 * np.sin(2 * math.pi * 0.3 * t)) ** 2])
+    s = LogSamples(t_s=t, gyro=np.zeros((n, 3)), command=np.zeros((n, 3)), thrust=np.mean(motors ** 2, axis=1),
+                   motors=motors, esc_rad_s=None, accel=accel, airborne=np.ones(n, dtype=bool), parameters={},
+                   rate_hz=50.0, source="ulog", vehicle_type="multirotor")
+    per_motor = identify_samples(s, airframe=airframe, motor_gain=gains).result["mass"]
+    one = identify_samples(s, airframe=airframe, motor_gain=float(np.sqrt(np.mean(np.square(gains))))).result["mass"]
+    # THEN the mass with each motor's own gain is the true one; with their rms gain it is not
+    assert per_motor["value"] == pytest.approx(mass, rel=1e-3)
+    assert abs(one["value"] / mass - 1.0) > 0.002
