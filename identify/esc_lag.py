@@ -68,7 +68,7 @@ def fit_motor_lag(motors: np.ndarray, esc_rad_s: np.ndarray, max_speed: float, a
     m = motors.shape[1]
     cmd = np.nan_to_num(np.asarray(motors, dtype=float)) * max_speed
     held = (1.0 - hold) * cmd + hold * np.vstack([cmd[1:], cmd[-1:]])
-    have = np.isfinite(esc_rad_s).all(axis=1) & airborne
+    have = np.isfinite(esc_rad_s).any(axis=1) & airborne     # the estimator skips a NaN motor
     sig2 = snapshot_noise_var(cmd, airborne)
     est = MotorLagEstimator(m, max_speed, forgetting_time=1e9)
     for c, n, f in zip(held.tolist(), esc_rad_s.tolist(), have.tolist()):
@@ -82,6 +82,9 @@ def fit_motor_lag(motors: np.ndarray, esc_rad_s: np.ndarray, max_speed: float, a
         """The estimate with ``share`` of the snapshot noise taken out; None where that leaves a
         candidate explaining more than the ESC speeds hold (a share larger than the log's)."""
         for i in range(m):
+            if share <= 0.0 or not est._s_w[i] > 0.0:   # nothing to take out, or a motor never learnt
+                est._s_mm[i] = [list(row) for row in sums[i]]
+                continue
             # no forgetting: the weights are ~1, S_w the count of ESC samples the motor learnt from
             cut = [est._s_w[i] * share * sig2[i] * p for p in power]
             for l, row in enumerate(sums[i]):

@@ -256,3 +256,14 @@ def test_per_motor_gains_of_the_airframe_file_weigh_each_motor_in_the_mass(tmp_p
     # THEN the mass with each motor's own gain is the true one; with their rms gain it is not
     assert per_motor["value"] == pytest.approx(mass, rel=1e-3)
     assert abs(one["value"] / mass - 1.0) > 0.002
+
+
+def test_a_motor_without_esc_samples_leaves_the_others_lag_fitted():
+    from identify.esc_lag import fit_motor_lag
+    motors, esc, air, dt = _snapshot_flight(0.010)
+    esc[:, 1] = np.nan                     # the second ESC never reports
+    for loop in (1000.0, None):
+        got, _ = fit_motor_lag(motors, esc, 1.0, air, dt, 0.375 if loop else 0.5, loop)
+        assert got.motors[1].reason.startswith("too few ESC samples")
+    fixed, _ = fit_motor_lag(motors, esc, 1.0, air, dt, 0.375, 1000.0)
+    assert fixed.motors[0].identified and fixed.motors[0].time_constant == pytest.approx(0.010, rel=0.25)

@@ -139,6 +139,7 @@ def compare(result: dict, truth: dict, rate_hz: float) -> dict:
         mt = result.get("motor_time_constant") or {}
         out["motor_tau"] = mt.get("value") if mt.get("identified") else None
         out["motor_tau_source"] = mt.get("source")
+        out["motor_tau_error_pct"] = _pct(out["motor_tau"], truth["motor_tau"])
         checks["lag"] = all(lag is None or abs(_pct(lag, truth["motor_tau"])) <= TARGETS_250["motor_tau_pct"]
                             for lag in out["lag_s"] + [out["motor_tau"]])
     out["checks"] = checks
@@ -160,7 +161,8 @@ def _lag_cell(log: dict, truth: dict) -> str:
 
 
 def table(rows: list[dict]) -> str:
-    """The vehicles x logs table: errors in % (inertia the worst axis), R^2 the smallest."""
+    """The vehicles x logs table: errors in % (inertia the worst axis), R^2 the smallest; T at 50 Hz
+    the motor time constant where the log identifies it (from the ESC speeds), else "-"."""
     head = (f"{'vehicle':28s} {'esc':3s} {'log':9s} {'J worst':>8s} {'T':>7s} {'hover':>6s} {'mass':>6s} "
             f"{'R2 min':>6s} {'eff worst':>9s} {'lag':>5s}  pass")
     lines = [head]
