@@ -57,7 +57,7 @@ def fit_motor_lag(motors: np.ndarray, esc_rad_s: np.ndarray, max_speed: float, a
     every ESC rate). The expected contribution of that share to each candidate's sum of squares,
     (1 - 1/r) s^2 sum g_j^2 per ESC sample (``snapshot_noise_var``, ``white_response_power``), is
     taken out of the estimator's sums before its estimate (bias-compensated least squares; the
-    same motors: 10.6 ms from the 250 Hz log).
+    same motors: 11.7 ms from the 250 Hz log).
 
     Without the loop rate (``loop_rate_hz`` None) r is unknown: the fit is made for r = 1 (no
     correction) and r = 2 (half the noise aliased; a faster loop aliases up to all of it), and the
