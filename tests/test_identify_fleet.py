@@ -18,14 +18,18 @@ def test_the_truths_follow_the_draw():
     assert with_esc.draw["esc"] and not without.draw["esc"]
     t = truth_of(without)
     d = without.draw
-    # no ESC: the motors' gains are not divided out, the hover command carries n / sum K_i^2,
-    # which is 1: the draw folds the common gain into kn (the realised gains' mean square is 1)
+    # no ESC: the motors' gains are not divided out; the draw folds the common gain into kn (the
+    # realised gains' mean square is 1), and each rotor of a quad_x holds a quarter of the weight,
+    # so its hover command squared carries 1 / K_i^2: the hover collective (the commands' mean
+    # square) is plain mean(1 / K_i^2), above plain (the rotors' shares differ by the centre of
+    # mass's offset: 0.03 %)
     n = d["rotors"]
     plain = d["mass"] * 9.80665 / (n * d["kn"] * d["max_speed"] ** 2)
     gains = motor_gains(d["motor_gain"], d["motor_gain_spread"], d["spread_seed"], n)
     assert d["motor_gain_spread"] > 0.0 and max(gains) - min(gains) > 0.01
-    assert t["hover_thrust"] == pytest.approx(plain * n / sum(k * k for k in gains), rel=1e-9)
-    assert t["hover_thrust"] == pytest.approx(plain, rel=1e-9)
+    assert sum(k * k for k in gains) / n == pytest.approx(1.0, rel=1e-12)
+    assert t["hover_thrust"] == pytest.approx(plain * sum(1.0 / (k * k) for k in gains) / n, rel=1e-3)
+    assert t["hover_thrust"] > plain * 1.002
     te = truth_of(with_esc)
     de = with_esc.draw
     assert te["hover_thrust"] == pytest.approx(de["mass"] * 9.80665 / (de["rotors"] * de["kn"] * de["max_speed"] ** 2))
