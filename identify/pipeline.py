@@ -24,12 +24,13 @@ import numpy as np
 
 from identify.logs.common import MissingData, px4_geometry
 from identify.fit import G_DEFAULT, HoverFit, RatesFit, fit_hover_thrust, fit_hover_form, fit_mass, \
-    fit_motor_lag, fit_rates, hold_fraction, kn_from_hover, resample
+    fit_rates, hold_fraction, kn_from_hover, resample
+from identify.esc_lag import fit_motor_lag
 from identify.model import AxisModel, LogSamples
 from identify.segments import airborne_segments, refine_airborne
-from identify.verdict import axis_models, hover_verdict, suggestions
+from identify.verdict import LAG_MIN_PERIODS, axis_models, hover_verdict, suggestions
 
-__all__ = ["Identification", "identify_samples", "px4_geometry"]
+__all__ = ["Identification", "esc_gains", "identify_samples", "px4_geometry"]
 
 
 @dataclass(frozen=True)
@@ -77,10 +78,11 @@ def _axis_json(m: AxisModel) -> dict:
     }
 
 
-def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None, motor_gain: float = 1.0,
+def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None, motor_gain=1.0,
                      g: float = G_DEFAULT) -> Identification:
     """Everything a log tells; ``airframe`` an onboard.airframe.Airframe, ``mass`` kg, ``motor_gain``
-    the motors' K (speed reached per speed commanded; the vehicle file's [motors] gain)."""
+    the motors' K (speed reached per speed commanded), one for all or one per rotor (the vehicle
+    file's [motors] gain or gains)."""
     dt = 1.0 / s.rate_hz if s.rate_hz > 0 else math.nan
     notes = list(s.notes)
     rotors = km = None
@@ -116,7 +118,25 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
             hover = fit_hover_form(s.t_s, s.thrust, s.tilt_cos, airborne, dt, g)
     hv = hover_verdict(hover, airborne_s)
 
-    inertia = kn = mass_est = motor_tau = None
+    mass_est = motor_tau = None
+    if (airframe is not None and airborne_s > 0.0 and s.esc_rad_s is not None and s.motors is not None
+            and s.esc_rad_s.shape[1] == s.motors.shape[1]):
+        ml, taken = fit_motor_lag(s.motors, s.esc_rad_s, airframe.max_speed, airborne, dt, hold, loop_rate)
+        v = ml.vehicle
+        t_fit = v.time_constant if v.identified else v.best_fit
+        ok, reason = v.identified, v.reason
+        if ok and t_fit < LAG_MIN_PERIODS * dt:
+            # the logged command is a snapshot held over the period: a lag shorter than that hold
+            # is not told apart from it, however many ESC samples there are
+            ok, reason = False, (f"the log's rate ({1.0 / dt:.0f} Hz) is too low for the lag: a time constant "
+                                 f"below {LAG_MIN_PERIODS:.0f} sample periods ({1000 * LAG_MIN_PERIODS * dt:.0f} "
+                                 f"ms) cannot be told from the command's hold (fit: {1000 * t_fit:.0f} ms)")
+        motor_tau = {"value": _num(t_fit), "identified": ok, "rel_std": _num(v.rel_std), "reason": reason,
+                     "source": "ESC speeds"}
+        if taken > 0.0:
+            notes.append(f"motor lag from the ESC speeds: the share of the logged outputs' snapshot noise "
+                         f"({taken:.1f} rad/s rms) the motors never saw taken out")
+    inertia = kn = None
     inertia_fit = inertia_models = None
     if mass is not None and rates is not None:
         if absolute_cmd and hover is not None and hv["identified"]:
@@ -131,18 +151,29 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
             torque_hold = hold
             if airframe is not None:
                 speeds = mot * airframe.max_speed
-                gains = _esc_gains(s, airframe, airborne)
-                if gains is not None:
+                gains = esc_gains(s, airframe, airborne)
+                if gains is None and np.ndim(motor_gain) == 1 and len(motor_gain) == airframe.n_rotors:
+                    # no ESC telemetry, the airframe's own per-motor gains: each rotor's torque weighed
+                    # by its K_i^2 (kn is calibrated after, so only their ratios count). A drawn long
+                    # quad without ESC, gains 0.98-1.05: pitch inertia -7.5 % with one gain, -4.3 % with its own
+                    speeds = speeds * np.asarray(motor_gain, dtype=float)
+                    notes.append("motor gains from the airframe file: " + ", ".join(f"{k:.3f}" for k in motor_gain))
+                elif gains is not None:
                     # a motor reaches K_i of its command (or the autopilot divides K_i out of its
                     # outputs): each motor's thrust is kn (K_i u_i n_max)^2, K_i from its ESC speeds
                     speeds = speeds * gains
                     notes.append("motor gains from the ESC speeds: " + ", ".join(f"{k:.3f}" for k in gains))
-                lag = _rates_lag(models)
+                lag, lag_src = _rates_lag(models), "the rates' lag"
+                if lag is None and motor_tau is not None and motor_tau["identified"]:
+                    # the rates' lag is the one to align the torque with the gyro (it holds the
+                    # sensor's delays too: drawn ESC vehicles' inertia 1-2 % lower with the ESC's
+                    # lag); where no axis tells it, the ESC speeds' lag of the same outputs
+                    lag, lag_src = motor_tau["value"], "the ESC speeds' lag"
                 if lag is not None:
                     speeds = _rotor_speeds(s.t_s, speeds, lag, hold)
                     torque_hold = 0.0       # the speeds are a smooth response now, not held commands
                     notes.append(f"rotor speeds for the inertia: each output through a {1000 * lag:.1f} ms lag "
-                                 "(the rates' lag), then squared")
+                                 f"({lag_src}), then squared")
                 speeds2 = speeds ** 2
             else:
                 f = s.parameters.get("THR_MDL_FAC", 0.0)
@@ -168,8 +199,10 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
             thrust_n = airframe.kn * np.sum(s.esc_rad_s ** 2, axis=1)
             src = "ESC speeds"
         elif s.motors is not None and s.motors.shape[1] == airframe.n_rotors:
-            thrust_n = airframe.kn * np.sum((motor_gain * s.motors * airframe.max_speed) ** 2, axis=1)
-            src = f"commanded speeds x motor gain {motor_gain:g}"
+            gains = np.broadcast_to(np.asarray(motor_gain, dtype=float), (airframe.n_rotors,))
+            thrust_n = airframe.kn * np.sum((gains * s.motors * airframe.max_speed) ** 2, axis=1)
+            src = ("commanded speeds x motor gain " + (f"{motor_gain:g}" if np.ndim(motor_gain) == 0 else
+                   "per motor " + ", ".join(f"{k:g}" for k in gains)))
         else:
             thrust_n = None
         if thrust_n is not None:
@@ -186,12 +219,6 @@ def identify_samples(s: LogSamples, *, airframe=None, mass: float | None = None,
                     # motors' mean K^2 away from it is 1 % of mass (drawn motors 4-9 % apart: 3-15 %)
                     mass_est["note"] = ("from the commanded speeds: the motors' true gains are not logged, a mean "
                                         "gain off by 1 % puts the mass 2 % off")
-        if s.esc_rad_s is not None and s.motors is not None and s.esc_rad_s.shape[1] == s.motors.shape[1]:
-            held = (1.0 - hold) * s.motors + hold * np.vstack([s.motors[1:], s.motors[-1:]])
-            ml = fit_motor_lag(held, s.esc_rad_s, airframe.max_speed, airborne, dt)
-            v = ml.vehicle
-            motor_tau = {"value": _num(v.time_constant if v.identified else v.best_fit), "identified": v.identified,
-                         "rel_std": _num(v.rel_std), "reason": v.reason, "source": "ESC speeds"}
     if motor_tau is None:
         lags = [m for m in models if m.identified["lag"]]
         motor_tau = ({"value": _num(float(np.median([m.time_constant_s for m in lags]))), "identified": True,
@@ -297,7 +324,7 @@ def _loop_rate_hz(parameters: dict) -> float | None:
     return None
 
 
-def _esc_gains(s: LogSamples, airframe, airborne) -> np.ndarray | None:
+def esc_gains(s: LogSamples, airframe, airborne) -> np.ndarray | None:
     """Per motor, its mean ESC speed over its mean commanded speed (u max_speed) while airborne:
     the steady-state gain K_i (the lag does not change the means of a hover); None without ESC."""
     if s.esc_rad_s is None or s.motors is None or s.esc_rad_s.shape != s.motors.shape:

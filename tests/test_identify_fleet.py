@@ -18,17 +18,18 @@ def test_the_truths_follow_the_draw():
     assert with_esc.draw["esc"] and not without.draw["esc"]
     t = truth_of(without)
     d = without.draw
-    # no ESC: the motors' gains are not divided out, the hover command carries each motor's gain
-    # and each rotor's share of the weight (the simulator's hover controls); the draw folds the
-    # common gain into kn (the realised gains' mean square is 1), so what is left of the plain
-    # m g / (n kn n_max^2) is the centre of mass's unequal shares: under 1 %
+    # no ESC: the motors' gains are not divided out; the draw folds the common gain into kn (the
+    # realised gains' mean square is 1), and each rotor of a quad_x holds a quarter of the weight,
+    # so its hover command squared carries 1 / K_i^2: the hover collective (the commands' mean
+    # square) is plain mean(1 / K_i^2), above plain (the rotors' shares differ by the centre of
+    # mass's offset: 0.03 %)
     n = d["rotors"]
     plain = d["mass"] * 9.80665 / (n * d["kn"] * d["max_speed"] ** 2)
     gains = motor_gains(d["motor_gain"], d["motor_gain_spread"], d["spread_seed"], n)
     assert d["motor_gain_spread"] > 0.0 and max(gains) - min(gains) > 0.01
-    assert sum(k * k for k in gains) / n == pytest.approx(1.0, rel=1e-9)
-    assert t["hover_thrust"] == pytest.approx(plain, rel=0.01)
-    assert t["hover_thrust"] != pytest.approx(plain, rel=1e-6)     # the shares are in it
+    assert sum(k * k for k in gains) / n == pytest.approx(1.0, rel=1e-12)
+    assert t["hover_thrust"] == pytest.approx(plain * sum(1.0 / (k * k) for k in gains) / n, rel=1e-3)
+    assert t["hover_thrust"] > plain * 1.002
     te = truth_of(with_esc)
     de = with_esc.draw
     assert te["hover_thrust"] == pytest.approx(de["mass"] * 9.80665 / (de["rotors"] * de["kn"] * de["max_speed"] ** 2))
@@ -54,6 +55,11 @@ def test_compare_fails_what_is_off_target():
     assert compare(seen, truth, 50.0)["checks"]["lag"] and not compare(seen, truth, 50.0)["lag_not_identifiable"]
     wrong = {**good, "axes": {**good["axes"], "roll": {**axis, "lag_identified": True, "lag_s": 0.07}}}
     assert not compare(wrong, truth, 50.0)["checks"]["lag"]
+    # and the motor time constant from the ESC speeds: 70 ms identified for 50 fails, not identified passes
+    esc_wrong = {**good, "motor_time_constant": {"value": 0.07, "identified": True, "source": "ESC speeds"}}
+    assert not compare(esc_wrong, truth, 50.0)["checks"]["lag"]
+    esc_unsure = {**good, "motor_time_constant": {"value": 0.07, "identified": False, "source": "ESC speeds"}}
+    assert compare(esc_unsure, truth, 50.0)["checks"]["lag"]
     assert not compare(good, {**truth, "effectiveness": [100.0, 100.0, 11.7]}, 50.0)["passed"]
 
 
@@ -69,3 +75,19 @@ def test_a_drawn_vehicle_is_identified_from_a_250_hz_ulog_and_a_50_hz_dataflash_
     assert bin50["checks"] == {"effectiveness": True, "lag": True}, bin50
     # ESC telemetry gives the motor T from the rotor speeds; without it only the rates tell it
     assert ulg["motor_tau_source"] == ("ESC speeds" if row["truth"]["esc"] else "rates (motor lag plus loop delays)")
+
+
+def test_the_per_motor_gains_file_describes_the_same_motors(tmp_path):
+    from harness.fleet.draw import draw_vehicle, motor_gains
+    from sim.vehicle_file import load_vehicle
+    from tools.identify_fleet import with_motor_gains
+    drawn = draw_vehicle(1, 9)
+    d = drawn.draw
+    gains = motor_gains(d["motor_gain"], d["motor_gain_spread"], d["spread_seed"], d["rotors"])
+    plain, listed = tmp_path / "plain.toml", tmp_path / "listed.toml"
+    plain.write_text(drawn.text)
+    listed.write_text(with_motor_gains(drawn.text, gains))
+    a, b = load_vehicle(str(plain)).motors, load_vehicle(str(listed)).motors
+    assert "gain_spread" not in listed.read_text()
+    assert b.gains == pytest.approx(a.gains, rel=1e-12) and b.gains == pytest.approx(gains, rel=1e-12)
+    assert b.time_constants == pytest.approx(a.time_constants, rel=1e-12)

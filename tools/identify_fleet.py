@@ -1,6 +1,7 @@
 """arc-identify on drawn fleet vehicles: fly, record in every format, identify, compare with the truth.
 
     python -m tools.identify_fleet --seed 1 --count 10 [--first 0] [--duration S] [--keep DIR] [--json FILE]
+                                   [--per-motor-gains]
     python -m tools.identify_fleet --shipped hummingbird,hexa [--json FILE]
 
 Each vehicle ``index`` of the fleet of ``seed`` (harness/fleet/draw.py) is written as a vehicle file,
@@ -11,9 +12,10 @@ VEHICLE --mass M`` does (identify.pipeline.identify_samples) and compared with w
 
   250 Hz: inertia within 5 % per axis, the motor time constant within 30 %, the hover thrust within
           1 %, the mass (from the airframe's kn) within 2 %, the held-out R^2 >= 0.9 on every axis;
-   50 Hz: the effectiveness within 10 % per axis; the lag reported not identifiable or, where a
-          50 Hz log fixes it (motors slower than two periods, 40 ms), within 30 % of the drawn T
-          (``lag``; ``lag_not_identifiable`` counts the logs that report none on any axis).
+   50 Hz: the effectiveness within 10 % per axis; the lag of each axis and the motor time constant
+          (from the ESC speeds where logged) reported not identifiable or, where a 50 Hz log fixes
+          them (motors slower than two periods, 40 ms), within 30 % of the drawn T (``lag``;
+          ``lag_not_identifiable`` counts the logs that report no axis lag).
 
 The truths: inertia the parts' (diagonal about the CoM); motor T the drawn mean time constant; the
 hover thrust the normalised command that holds the true weight: with ESC telemetry (the onboard
@@ -133,8 +135,13 @@ def compare(result: dict, truth: dict, rate_hz: float) -> dict:
         # two log periods), within the motor target of the drawn T: never a wrong lag
         out["lag_s"] = [a["lag_s"] if a["lag_identified"] else None for a in axes]
         out["lag_not_identifiable"] = all(not a["lag_identified"] and a["lag_s"] is None for a in axes)
+        # the motor time constant too (from the ESC speeds where logged): not identified, or right
+        mt = result.get("motor_time_constant") or {}
+        out["motor_tau"] = mt.get("value") if mt.get("identified") else None
+        out["motor_tau_source"] = mt.get("source")
+        out["motor_tau_error_pct"] = _pct(out["motor_tau"], truth["motor_tau"])
         checks["lag"] = all(lag is None or abs(_pct(lag, truth["motor_tau"])) <= TARGETS_250["motor_tau_pct"]
-                            for lag in out["lag_s"])
+                            for lag in out["lag_s"] + [out["motor_tau"]])
     out["checks"] = checks
     out["passed"] = all(checks.values())
     return out
@@ -154,7 +161,8 @@ def _lag_cell(log: dict, truth: dict) -> str:
 
 
 def table(rows: list[dict]) -> str:
-    """The vehicles x logs table: errors in % (inertia the worst axis), R^2 the smallest."""
+    """The vehicles x logs table: errors in % (inertia the worst axis), R^2 the smallest; T at 50 Hz
+    the motor time constant where the log identifies it (from the ESC speeds), else "-"."""
     head = (f"{'vehicle':28s} {'esc':3s} {'log':9s} {'J worst':>8s} {'T':>7s} {'hover':>6s} {'mass':>6s} "
             f"{'R2 min':>6s} {'eff worst':>9s} {'lag':>5s}  pass")
     lines = [head]
@@ -205,15 +213,39 @@ def identify_file(path: Path, vehicle_path: Path, mass: float) -> dict:
 LOGS = tuple((rate, suffix) for rate in (250.0, 50.0) for suffix in FORMATS)
 
 
-def run_vehicle(seed: int, index: int, workdir: Path, duration: float | None = None, logs=LOGS) -> dict:
-    """Fly vehicle ``index`` once, write it as each (rate Hz, suffix) of ``logs``, identify, compare."""
-    from harness.fleet.draw import draw_vehicle
+def with_motor_gains(text: str, gains) -> str:
+    """A vehicle file's text with its [motors] gain_spread replaced by the per-motor ``gains`` it
+    gives (``gains = [...]``, which replace the gain: what a thrust stand per motor would measure)."""
+    out, section = [], None
+    for line in text.splitlines():
+        stripped = line.strip()
+        if stripped.startswith("["):
+            section = stripped
+        if section == "[motors]" and stripped.startswith("gain_spread"):
+            continue
+        out.append(line)
+        if section == "[motors]" and stripped.split("=")[0].strip() == "gain":
+            out.append("gains = [" + ", ".join(repr(float(k)) for k in gains) + "]")
+    return "\n".join(out) + "\n"
+
+
+def run_vehicle(seed: int, index: int, workdir: Path, duration: float | None = None, logs=LOGS,
+                per_motor_gains: bool = False) -> dict:
+    """Fly vehicle ``index`` once, write it as each (rate Hz, suffix) of ``logs``, identify, compare
+    (``per_motor_gains``: identified with the vehicle file listing each motor's drawn gain)."""
+    from harness.fleet.draw import draw_vehicle, motor_gains
     from harness.logwrite import write_log
     from harness.logwrite.flight import record_flight
 
     drawn = draw_vehicle(seed, index)
     vehicle_path = workdir / f"{drawn.draw['name']}.toml"
     vehicle_path.write_text(drawn.text)
+    ident_path = vehicle_path
+    if per_motor_gains:
+        d = drawn.draw
+        ident_path = workdir / f"{drawn.draw['name']}-gains.toml"
+        ident_path.write_text(with_motor_gains(drawn.text, motor_gains(d["motor_gain"], d["motor_gain_spread"],
+                                                                       d["spread_seed"], d["rotors"])))
     truth = truth_of(drawn)
     t0 = time.perf_counter()
     top = max(rate for rate, _suffix in logs)
@@ -226,7 +258,7 @@ def run_vehicle(seed: int, index: int, workdir: Path, duration: float | None = N
         path = workdir / f"{drawn.draw['name']}-{rate:g}hz{suffix}"
         write_log(sub, path)
         try:
-            result = identify_file(path, vehicle_path, truth["mass"])
+            result = identify_file(path, ident_path, truth["mass"])
             entry = compare(result, truth, rate)
         except Exception as exc:   # a log that cannot be identified is a failed row, said
             entry = {"rate_hz": rate, "r2": [], "checks": {"identified": False}, "passed": False,
@@ -297,6 +329,8 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the hover's 40)")
     ap.add_argument("--keep", default=None, metavar="DIR", help="keep the vehicle files and logs in DIR")
     ap.add_argument("--json", default=None, metavar="FILE", help="write the JSON (rows and summary) to FILE")
+    ap.add_argument("--per-motor-gains", action="store_true",
+                    help="identify with the vehicle file listing each motor's drawn gain ([motors] gains)")
     ap.add_argument("--shipped", default=None, metavar="NAMES",
                     help="instead of the fleet: shipped vehicles (comma-separated, e.g. hummingbird,hexa) flown, "
                          "identified from their 250 Hz ULog, and the gains designed from that model")
@@ -316,7 +350,7 @@ def main(argv=None) -> int:
                         for c in d.get("checks", {}).values()) else 1
     rows = []
     for index in range(args.first, args.first + args.count):
-        row = run_vehicle(args.seed, index, workdir, args.duration)
+        row = run_vehicle(args.seed, index, workdir, args.duration, per_motor_gains=args.per_motor_gains)
         rows.append(row)
         print("\n".join(table([row]).splitlines()[(1 if len(rows) > 1 else 0):]), flush=True)
         if args.json:
