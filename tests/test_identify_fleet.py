@@ -91,3 +91,5 @@ def test_the_per_motor_gains_file_describes_the_same_motors(tmp_path):
     assert "gain_spread" not in listed.read_text()
     assert b.gains == pytest.approx(a.gains, rel=1e-12) and b.gains == pytest.approx(gains, rel=1e-12)
     assert b.time_constants == pytest.approx(a.time_constants, rel=1e-12)
+    # the drawn file lists them itself (the same floats the spread would draw)
+    assert "gains = [" in drawn.text and a.gains == tuple(gains)

@@ -221,8 +221,8 @@ def with_motor_gains(text: str, gains) -> str:
         stripped = line.strip()
         if stripped.startswith("["):
             section = stripped
-        if section == "[motors]" and stripped.startswith("gain_spread"):
-            continue
+        if section == "[motors]" and stripped.split("=")[0].strip() in ("gain_spread", "gains"):
+            continue        # (drawn files list the gains already: the list is written again)
         out.append(line)
         if section == "[motors]" and stripped.split("=")[0].strip() == "gain":
             out.append("gains = [" + ", ".join(repr(float(k)) for k in gains) + "]")

@@ -25,7 +25,8 @@ draw is physical (docs/fleet.md has the table of the distribution):
   max_speed so that the least capable motor (its gain included) has thrust-to-weight ratio
   1.6 .. 3.0 relative to its share of the hover thrust;
 * motors: time constant log-uniform 5 .. 100 ms, gain uniform 0.8 .. 1.1, per-motor spread of
-  both up to 10 % (the vehicle file's time_constant_spread / gain_spread with a drawn seed);
+  both up to 10 % (the vehicle file's time_constant_spread with a drawn seed, and the gains the
+  same seed's gain_spread gives, listed as [motors] gains);
 * sensors: ESC telemetry on for the even indices (esc_rate_hz log-uniform 10 .. 250 Hz), off
   for the odd ones; gyro noise uniform 0 .. 0.02 rad/s; gyro quantisation one LSB of a 16-bit
   gyro at a full scale of 250, 500, 1000 or 2000 deg/s;
@@ -307,7 +308,7 @@ def draw_vehicle(seed: int, index: int) -> DrawnVehicle:
         "aero": True, "cells": cells, "capacity_mah": capacity,
     }
     text = vehicle_toml(name=name, mass=total, inertia=inertia, products=products, com=com, tau=tau,
-                        gain=gain, tau_spread=tau_spread, gain_spread=gain_spread, spread_seed=spread_seed,
+                        gain=gain, gains=gains, tau_spread=tau_spread, spread_seed=spread_seed,
                         gyro_noise=gyro_noise, gyro_lsb=gyro_lsb, esc_rate=esc_rate, cells=cells,
                         capacity=capacity, power_k=power_k, radius=radius, kn=kn, km=km,
                         max_speed=max_speed, layout=layout, arm=arm, rotors=rotors)
@@ -337,16 +338,19 @@ def _vec(values) -> str:
     return "[" + ", ".join(repr(float(v)) for v in values) + "]"
 
 
-def vehicle_toml(*, name, mass, inertia, products, com, tau, gain, tau_spread, gain_spread, spread_seed,
+def vehicle_toml(*, name, mass, inertia, products, com, tau, gain, gains, tau_spread, spread_seed,
                  gyro_noise, gyro_lsb, esc_rate, cells, capacity, power_k, radius, kn, km, max_speed,
                  layout, arm, rotors) -> str:
-    """The vehicle file of a draw (sim/vehicle_file.py's schema)."""
+    """The vehicle file of a draw (sim/vehicle_file.py's schema).  The motors' gains are listed
+    (the realised draw of the spread, ``motor_gains``: the same floats the simulator would draw
+    from gain_spread, so the flight is the same) so that a reader of the file, arc-identify
+    among them, sees each motor's gain; ``gain`` stays the draw's nominal one."""
     lines = [
         f"# drawn by arc-scenario fleet ({layout}, {len(rotors)} rotors); see docs/fleet.md",
         "[vehicle]", f'name = "{name}"', f"mass = {mass!r}", f"inertia = {_vec(inertia)}",
         f"products = {_vec(products)}", f"com = {_vec(com)}", "",
-        "[motors]", f"time_constant = {tau!r}", f"gain = {gain!r}", f"time_constant_spread = {tau_spread!r}",
-        f"gain_spread = {gain_spread!r}", f"spread_seed = {spread_seed}", "",
+        "[motors]", f"time_constant = {tau!r}", f"gain = {gain!r}", f"gains = {_vec(gains)}",
+        f"time_constant_spread = {tau_spread!r}", f"spread_seed = {spread_seed}", "",
         "[sensors]", f"gyro_noise = {gyro_noise!r}", f"gyro_quantization = {gyro_lsb!r}",
         f"esc_rate_hz = {esc_rate!r}", "",
         "[battery]", f"cells = {cells}", f"capacity_mah = {capacity!r}", f"power_coefficient = {power_k!r}", "",
