@@ -70,6 +70,9 @@ def main(argv=None) -> int:
     print(f"  within 2 / 5 / 10 %: {frac(s['within_2pct'])} / {frac(s['within_5pct'])} / {frac(s['within_10pct'])}"
           f" (worst axis); worst inertia error {_pct(s['worst_inertia_error_pct'])}, worst mass error "
           f"{_pct(s['worst_mass_error_pct'])}, diverged {s['diverged']}, failed {s['failed']}")
+    if s.get("within_2pct_commanded") is not None:
+        print(f"  against the inertia the commanded torque sees (J / the motors' gains' share, no ESC): "
+              f"{frac(s['within_2pct_commanded'])} / {frac(s['within_5pct_commanded'])} within 2 / 5 %")
     print("  targets: " + ", ".join(f"{k} {'-' if v is None else 'yes' if v else 'NO'}" for k, v in s["targets"].items()))
     return 0
 
