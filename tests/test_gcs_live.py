@@ -226,11 +226,13 @@ def test_arc_demo_tui_comes_up_and_quitting_leaves_no_child(tmp_path):
                             env=env, start_new_session=True)
     os.close(slave)
     try:
-        # up to the battery row: the frame arrives in pieces, and the mass row is drawn just before it
-        screen = read_until(master, r"CPU\s+\d+\.\d %[\s\S]*battery", 60)
-        assert screen is not None, "the demo TUI did not show a CPU load"
-        for label in ("Jxx", "Jyy", "Jzz", "mass", "CPU", "battery"):
-            assert label in screen
+        # every row drawn, in whatever order the frame's pieces arrive (a row may come after the
+        # battery row: each label is looked for anywhere in the text read so far)
+        labels = ("Jxx", "Jyy", "Jzz", "mass", r"CPU\s+\d+\.\d %", "battery")
+        screen = read_until(master, r"\A" + "".join(f"(?=[\\s\\S]*{label})" for label in labels), 60)
+        assert screen is not None, "the demo TUI did not show every row (estimates, mass, CPU load, battery)"
+        for label in labels:
+            assert re.search(label, screen)
         kids = children_of(demo.pid)
         assert len(kids) == 2  # sim and onboard
         os.write(master, b"q")
