@@ -186,13 +186,10 @@ def output_error_fit(a: ActuatorLagFromRates, gyroscopic: bool = False,
     """Per axis J, D, c, b and T as ``a.estimate()`` gives them, T chosen by eq. 5 (module docstring);
     ``curves[axis]`` (W_j, (f, W(f))), where given, replaces eq. 5 from the estimator's sums (the
     instrumented curve of ``instrumental_curve``)."""
-    h = a.dt * a.decimation
     cand = a.candidates
     out = []
     for axis in range(3):
-        n_raw = a._sw[axis] / a._w[axis]
-        seconds = n_raw * h
-        sol = a._solve_axis(axis) if n_raw > 10 else None
+        seconds, sol = a.axis_solution(axis)
         if sol is None:
             out.append(AxisFit(math.nan, math.nan, math.nan, math.nan,
                                LagEstimate(a.held[axis], math.inf, False, "no data on this axis", math.nan)))

@@ -429,6 +429,12 @@ class ActuatorLagFromRates:
             zv[i] = ((1.0 if i == 0 else 0.0) - sum(L[i][m] * zv[m] for m in range(i))) / L[i][i]
         return sum(z * z for z in zv)
 
+    def axis_solution(self, a: int):
+        """(seconds of learning, ``_solve_axis(a)`` or None): None while the axis has 10 samples
+        or fewer, or its information matrix is not positive definite."""
+        n_raw = self._sw[a] / self._w[a]
+        return n_raw * (self.dt * self.decimation), (self._solve_axis(a) if n_raw > 10 else None)
+
     def _solve_axis(self, a: int):
         """theta_j and V_j for every candidate (4x4 Cholesky of the ridge-regularised R)."""
         L = self._cholesky(self._R[a])
@@ -496,12 +502,9 @@ class ActuatorLagFromRates:
             k += 1
         f = (t - cand[k]) / (cand[k + 1] - cand[k])
         f = 0.0 if f < 0.0 else 1.0 if f > 1.0 else f
-        h = self.dt * self.decimation
         out = []
         for a in range(3):
-            n_raw = self._sw[a] / self._w[a]
-            seconds = n_raw * h
-            sol = self._solve_axis(a) if n_raw > 10 else None
+            seconds, sol = self.axis_solution(a)
             if sol is None:
                 out.append(None)
                 continue
@@ -517,16 +520,13 @@ class ActuatorLagFromRates:
 
     def estimate(self) -> RatesLagResult:
         """Per-axis J, D, c, b and T; the vehicle's T from all axes (allocates; call at a few Hz)."""
-        h = self.dt * self.decimation
         axes = []
         pooled_v = pooled_x = None
         nax = 0
         seconds_all = 0.0
         for a in range(3):
-            n_raw = self._sw[a] / self._w[a]
-            seconds = n_raw * h
+            seconds, sol = self.axis_solution(a)
             seconds_all = max(seconds_all, seconds)
-            sol = self._solve_axis(a) if n_raw > 10 else None
             if sol is None:
                 lag = LagEstimate(self.held[a], math.inf, False, "no data on this axis", math.nan)
                 axes.append(AxisFit(math.nan, math.nan, math.nan, math.nan, lag))
