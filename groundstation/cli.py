@@ -426,9 +426,10 @@ def run_autopilot(station, args, out) -> int:
     from groundstation import autopilot as model
 
     ap = _observed(station, args, suggestion=args.autopilot_command == "apply")
-    # the autopilot's own HEARTBEAT / EXTENDED_SYS_STATE say whether it is landed: give them a moment
-    station.wait(lambda: ap.heartbeat_t is not None and (ap.landed_t is not None or not ap.armed),
-                 min(args.timeout, 2.5))
+    # the autopilot's own HEARTBEAT / EXTENDED_SYS_STATE say whether it is landed: give them a moment.
+    # A disarmed HEARTBEAT alone is not waited on: its EXTENDED_SYS_STATE (PX4 sends it at 1 Hz)
+    # may come a moment later and is the better judge; without one, "disarmed" is taken after 2.5 s
+    station.wait(lambda: ap.heartbeat_t is not None and ap.landed_t is not None, min(args.timeout, 2.5))
     if args.autopilot_command == "show":
         if args.json:
             with station.lock:
