@@ -21,13 +21,17 @@ def test_arc_hover_tlog_gives_the_hummingbird_inertia_and_says_the_lag_needs_a_f
     from test_report import record_tlog     # the onboard's --tlog of a real two-process flight
 
     tlog = str(tmp_path / "hover.tlog")
-    record_tlog("hover", tlog, duration=25.0)
+    work = record_tlog("hover", tlog, duration=25.0)
     code = main([tlog, "--airframe", str(ROOT / "sim" / "vehicles" / "hummingbird.toml"), "--mass", str(MASS),
                  "--json"])
     out = capsys.readouterr()
     assert code == 0, out.err
     r = json.loads(out.out)
     assert r["log"]["autopilot"] == "arc" and r["log"]["rate_hz"] == pytest.approx(25.0, rel=0.01)
+    if r["inertia"] is None:  # say why: the verdicts, and how the flight went
+        onboard_log = Path(work, "onboard.log").read_text()[-3000:]
+        main([tlog, "--airframe", str(ROOT / "sim" / "vehicles" / "hummingbird.toml"), "--mass", str(MASS)])
+        pytest.fail(f"no inertia from the tlog:\n{capsys.readouterr().out}\nonboard.log (end):\n{onboard_log}")
     inertia = r["inertia"]["value"]
     for got, want in zip(inertia, TRUTH):
         assert got == pytest.approx(want, rel=0.05), r["inertia"]

@@ -350,8 +350,9 @@ def test_table_regenerated_from_a_real_case1_run_agrees_with_its_json(tmp_path):
         assert_png(p)
 
 
-def record_tlog(scenario_name: str, tlog: str, duration: float) -> None:
-    """Run the simulator and the onboard (with --tlog) as run_scenario does; nobody reads the GCS link."""
+def record_tlog(scenario_name: str, tlog: str, duration: float) -> str:
+    """Run the simulator and the onboard (with --tlog) as run_scenario does; nobody reads the GCS link.
+    Return the directory of their logs (sim.log, onboard.log, truth.jsonl)."""
     from sim.cli import resolve_vehicle
     from harness.scenarios.run import free_port, onboard_command, sim_command
 
@@ -375,6 +376,7 @@ def record_tlog(scenario_name: str, tlog: str, duration: float) -> None:
                     if proc.poll() is None:
                         proc.send_signal(signal.SIGTERM)
                     proc.wait(timeout=10)
+    return work
 
 
 @pytest.mark.slow
