@@ -521,12 +521,16 @@ class OnboardCore(VehicleState, Commanding):
         # 5-25 %); a small change waits for the manoeuvre's end.  With the rate model (ARC_EST = 1)
         # its least-squares data do not depend on the law's T (it refits them at the new one), so
         # every change is taken at once and only the first large one restarts the manoeuvre (the
-        # axes excited so far may not determine J at the new T); its axes are handed back to
-        # the gradient until the model trusts them at the new T.
+        # axes excited so far may not determine J at the new T). On a restart its axes are handed
+        # back to the gradient until the model trusts them at the new T: every axis is flown
+        # again. Otherwise a held axis keeps its value until the model sets it at the new T: a T
+        # under 25 % off moves J a few per cent, while the gradient on an axis whose doublets are
+        # over only drifts (a 3.9 kg quad's roll, held at -1 %, ended +69 % in the yaw window).
         big = abs(tau - self.motor_tau) > RECALIBRATE_CHANGE * self.motor_tau
         if rate_model:
             restart = calibrating and big and self.calibration_restarts < 1
-            self.mrac.set_held((False, False, False))
+            if restart:
+                self.mrac.set_held((False, False, False))
         else:
             restart = calibrating and big and self.calibration_restarts < RECALIBRATE_MAX
             if calibrating and not restart:
