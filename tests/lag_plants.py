@@ -29,7 +29,8 @@ def motor_commands(seconds, dt, n_motors=4, hover=500.0, amplitude=40.0, dither=
 
 class Pt1MotorsWithEsc:
     """Truth: n_i = K_i / (1 + T_i s) n_cmd,i (exact ZOH), ESC samples every ``esc_period`` control
-    steps, ``delay_steps`` late, quantised to whole RPM, Gaussian noise ``noise`` [rad/s]."""
+    steps, ``delay_steps`` late, quantised to whole RPM, Gaussian noise ``noise`` [rad/s] (one for
+    all motors, or one per motor)."""
 
     def __init__(self, gains, time_constants, dt, esc_period, delay_steps=0, noise=2.0, seed=1):
         self.gains = list(gains)
@@ -37,7 +38,7 @@ class Pt1MotorsWithEsc:
         self.speeds = [0.0] * len(gains)
         self.esc_period = esc_period
         self.past = [[0.0] * len(gains) for _ in range(delay_steps + 1)]
-        self.noise = noise
+        self.noise = list(noise) if isinstance(noise, (list, tuple)) else [noise] * len(gains)
         self.rng = np.random.default_rng(seed)
         self.k = 0
 
@@ -51,7 +52,7 @@ class Pt1MotorsWithEsc:
         if (self.k - 1) % self.esc_period:
             return None
         old = self.past[-1]
-        return [round((n + self.noise * float(self.rng.normal())) / RPM) * RPM for n in old]
+        return [round((n + s * float(self.rng.normal())) / RPM) * RPM for n, s in zip(old, self.noise)]
 
     def step(self, commands):
         for i, c in enumerate(commands):

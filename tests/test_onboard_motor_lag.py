@@ -12,10 +12,10 @@ GAINS = [0.9, 0.8, 1.1, 1.0]
 SPREAD = [1.0, 0.9, 1.1, 1.05]          # the motors' time constants differ by up to 20 %
 
 
-def fly(T, esc_hz, seconds=20.0, delay_steps=0, seed=0, commands=None, **kw):
+def fly(T, esc_hz, seconds=20.0, delay_steps=0, seed=0, commands=None, noise=2.0, **kw):
     """Closed-form PT1 motors flown through calibration-like commands; returns (true Ts, result)."""
     ts = [T * s for s in SPREAD]
-    plant = Pt1MotorsWithEsc(GAINS, ts, DT, int(round(1.0 / esc_hz / DT)), delay_steps, seed=seed + 1)
+    plant = Pt1MotorsWithEsc(GAINS, ts, DT, int(round(1.0 / esc_hz / DT)), delay_steps, noise, seed=seed + 1)
     est = MotorLagEstimator(4, 900.0, **kw)
     first = True
     for cmd in commands if commands is not None else motor_commands(seconds, DT, seed=seed):
@@ -59,6 +59,20 @@ def test_at_20_hz_a_motor_is_within_30_percent_or_reported_not_identified(T):
         assert all(m.identified for m in res.motors)
     if T == 0.005:  # a 5 ms lag is mostly invisible at 20 Hz: it must not claim to know it
         assert not res.vehicle.identified
+
+
+def test_the_vehicle_t_is_the_plain_mean_of_the_motors_not_weighted_by_their_noise():
+    # GIVEN motors whose T differ by 20 % and whose ESC noise differs tenfold (the quietest is the
+    # fastest, T 0.9 of the nominal)
+    ts, _, res = fly(0.05, 100.0, noise=[8.0, 0.8, 8.0, 8.0])
+    assert all(m.identified for m in res.motors)
+    mean_true = sum(ts) / len(ts)
+    mean_est = sum(m.time_constant for m in res.motors) / len(res.motors)
+    # THEN the vehicle's T is the mean of the motors' (measured: 1.6 % below the true mean); the
+    # pooled curve's minimum, which weighs each motor by its noise, sits by the quiet motor (10 % low)
+    assert res.vehicle.identified and res.vehicle.time_constant == pytest.approx(mean_est, rel=1e-12)
+    assert res.vehicle.time_constant == pytest.approx(mean_true, rel=0.03)
+    assert abs(res.vehicle.best_fit - ts[1]) < abs(res.vehicle.best_fit - mean_true)
 
 
 def test_without_excitation_nothing_is_identified_and_the_prior_is_kept():

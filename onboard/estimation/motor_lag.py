@@ -48,7 +48,10 @@ uninformative stretch (hover, a 10 Hz ESC that cannot see a 5 ms lag) leaves it 
 instead of letting it drift.  The vehicle-level T is the same minimisation on the pooled curve
 (all motors share one T; its variance is taken len(motors) times the pooled one, as if the
 motors' errors were fully correlated: at a low ESC rate the common small-sample bias is what
-dominates, and it does not average out over motors).  ``max_rel_std`` = 0.05: at 20 Hz and
+dominates, and it does not average out over motors).  Its value, once every motor with samples
+is identified, is the plain mean of the motors' own T: the pooled minimum weighs each motor by
+the inverse of its noise variance, which the law's single T (standing for every motor alike)
+has no reason to do.  ``max_rel_std`` = 0.05: at 20 Hz and
 T = 5 ms the curvature says 10 % while the errors reach 30 %, so the local variance is trusted
 only well inside the tolerance.
 
@@ -64,7 +67,7 @@ Call order per control step: ``update(n_meas)`` when an ESC sample arrived at th
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Sequence
 
 __all__ = ["MotorLagEstimator", "LagEstimate", "MotorLagResult", "log_grid"]
@@ -388,6 +391,11 @@ class MotorLagEstimator:
         else:
             veh = LagEstimate(self.held_vehicle, math.inf, False,
                               f"too few ESC samples ({max(n_effs):.0f})", math.nan)
+        if veh.identified and all(motors[i].identified for i in live):
+            # every motor identified: the law's one T stands for all of them alike, so the plain
+            # mean of theirs (the pooled curve's minimum weighs each motor by its noise: on a drawn
+            # octocopter with a 10 % spread of T it sat 2.6 % below the mean of the motors' own)
+            veh = replace(veh, time_constant=sum(motors[i].time_constant for i in live) / len(live))
         if veh.identified:
             self.held_vehicle = veh.time_constant
         return MotorLagResult(tuple(motors), tuple(gains), veh, delay, max(n_effs))
