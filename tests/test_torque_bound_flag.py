@@ -56,6 +56,14 @@ def test_no_torque_bound_flag_on_the_ground_nor_in_the_calibrated_hover():
     # the flag itself still works: with the prior box the same hover is flagged
     prior = core.torque_bound.check(0.01, list(core.mrac.estimate), 0.0, 0.0, core.thrust)
     assert prior.bound > prior.available
+    # an axis the rate model holds is learnt, whatever the excitation monitor's hold says (it
+    # restarts when the fit moves the value); one neither holds nor counts as converged is not
+    assert all(core.mrac.held)
+    learnt = _monitor(core).torque_bound
+    core.excitation.converged[2] = False
+    assert _monitor(core).torque_bound == learnt
+    core.mrac.set_held((True, True, False))
+    assert _monitor(core).torque_bound > 1.5 * learnt   # yaw's prior box
 
 
 def test_during_the_manoeuvre_the_bound_takes_the_reference_of_the_axes_still_to_come():
