@@ -602,6 +602,13 @@ class OnboardCore(VehicleState, Commanding):
         self._mon_acc = [0.0, 0.0, 0.0, 0.0, 0]
         if mode == 0:
             return
+        held = self.mrac.held
+        if mode == 2 and self.drift.frozen and held[0] and held[1] and held[2] and self.mrac.n_params == 3:
+            # every moment is the rate model's now: the gradient the freeze stops has nothing left
+            # to move, and a freeze kept to the end of the flight only hid its convergence (a
+            # drawn quad tripped on yaw before its window and showed FROZEN for the last 19 s)
+            self.drift.release()
+            self.statustext(_NOTICE, "ARC: adaptation resumed: every axis set by the rate model")
         excited = self.excitation_hold.excited(self.t, ref.accel_x, ref.accel_y, ref.accel_z, exc.excited)
         tripped = self.drift.update(ctrl.estimate, rms_x, rms_y, rms_z, excited, exc.converged_estimate, dt,
                                     self.mrac.held)

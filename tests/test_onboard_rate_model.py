@@ -48,3 +48,35 @@ def test_a_hovering_core_hands_its_trusted_axes_to_the_law():
     core.reset_estimates(1)
     assert core.mrac.held == (False, False, False)
     assert all(item is None for item in core.motor_tau_learner.rates.fit_at(core.motor_tau))
+
+
+def test_a_freeze_is_released_once_the_rate_model_holds_every_axis():
+    # GIVEN a calibrated hover whose every axis the rate model holds, and a drift trip (as one in
+    # the take-off or before the yaw window would leave it: frozen, nothing converging)
+    from onboard.estimation.drift_monitor import FLAG_ADAPTATION_FROZEN, FLAG_DRIFT
+    from tests.inproc import Flight
+    f = Flight("hummingbird")
+    core = f.core
+    f.run(40.0, until=lambda fl: all(fl.core.mrac.held) and not fl.core.supervisor.calibrating
+          and fl.core.supervisor.calibrations_done)
+    assert all(core.mrac.held)
+    core.drift.auto_release = False     # (its own release waits for new excitation: not this test's)
+
+    def trip():
+        core.drift.frozen, core.drift.flags = True, FLAG_DRIFT | FLAG_ADAPTATION_FROZEN
+        core.outbox.clear()
+    # WHEN one axis is the gradient's (and the model does not evaluate meanwhile, which would hold
+    # yaw again): the freeze stays, it still protects that axis
+    learner = core.motor_tau_learner
+    due, learner.next_rates_evaluation = learner.next_rates_evaluation, float("inf")
+    core.mrac.set_held((True, True, False))
+    trip()
+    f.run(0.5)
+    assert core.drift.frozen and core.excitation.suspended and core.mrac.held == (True, True, False)
+    # WHEN every axis is the model's: the freeze has nothing left to stop, it is released and said
+    learner.next_rates_evaluation = due
+    core.mrac.set_held((True, True, True))
+    trip()
+    f.run(0.5)
+    assert not core.drift.frozen and core.drift.flags == 0 and not core.excitation.suspended
+    assert any("every axis set by the rate model" in text for _, text in core.outbox)
