@@ -36,7 +36,7 @@ from onboard.control.baseline import ProportionalRateController
 from onboard.control.motor_gain import MotorGainEstimator
 from onboard.control.mrac import RateMRAC
 from onboard.control.rate_controller import build_rate_controller, rate_gain, torque_authority
-from onboard.estimation.drift_monitor import DriftMonitor
+from onboard.estimation.drift_monitor import FLAG_DRIFT, DriftMonitor
 from onboard.estimation.excitation_monitor import ExcitationHold, ExcitationMonitor
 from onboard.estimation.mass_estimator import MassEstimator, MassMode
 from onboard.estimation.mass_plausibility import CHECK_EVERY, MassPlausibility
@@ -603,15 +603,18 @@ class OnboardCore(VehicleState, Commanding):
         if mode == 0:
             return
         held = self.mrac.held
-        if mode == 2 and self.drift.frozen and held[0] and held[1] and held[2] and self.mrac.n_params == 3:
+        drift = self.drift
+        if mode == 2 and drift.frozen and drift.flags & FLAG_DRIFT and held[0] and held[1] and held[2] \
+                and self.mrac.n_params == 3:
             # every moment is the rate model's now: the gradient the freeze stops has nothing left
             # to move, and a freeze kept to the end of the flight only hid its convergence (a
-            # drawn quad tripped on yaw before its window and showed FROZEN for the last 19 s)
-            self.drift.release()
+            # drawn quad tripped on yaw before its window and showed FROZEN for the last 19 s).
+            # A drift trip only: it cannot recur on held moments (the drift rule skips them),
+            # while a bursting one would trip again at once, a release and a trip every period
+            drift.release()
             self.statustext(_NOTICE, "ARC: adaptation resumed: every axis set by the rate model")
         excited = self.excitation_hold.excited(self.t, ref.accel_x, ref.accel_y, ref.accel_z, exc.excited)
-        tripped = self.drift.update(ctrl.estimate, rms_x, rms_y, rms_z, excited, exc.converged_estimate, dt,
-                                    self.mrac.held)
+        tripped = drift.update(ctrl.estimate, rms_x, rms_y, rms_z, excited, exc.converged_estimate, dt, held)
         if self.drift.resumed and mode == 2:
             self.statustext(_NOTICE, "ARC: adaptation resumed: new excitation, tracking well")
         if tripped:

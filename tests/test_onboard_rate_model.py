@@ -53,7 +53,7 @@ def test_a_hovering_core_hands_its_trusted_axes_to_the_law():
 def test_a_freeze_is_released_once_the_rate_model_holds_every_axis():
     # GIVEN a calibrated hover whose every axis the rate model holds, and a drift trip (as one in
     # the take-off or before the yaw window would leave it: frozen, nothing converging)
-    from onboard.estimation.drift_monitor import FLAG_ADAPTATION_FROZEN, FLAG_DRIFT
+    from onboard.estimation.drift_monitor import FLAG_ADAPTATION_FROZEN, FLAG_BURSTING, FLAG_DRIFT
     from tests.inproc import Flight
     f = Flight("hummingbird")
     core = f.core
@@ -62,8 +62,8 @@ def test_a_freeze_is_released_once_the_rate_model_holds_every_axis():
     assert all(core.mrac.held)
     core.drift.auto_release = False     # (its own release waits for new excitation: not this test's)
 
-    def trip():
-        core.drift.frozen, core.drift.flags = True, FLAG_DRIFT | FLAG_ADAPTATION_FROZEN
+    def trip(flag=FLAG_DRIFT):
+        core.drift.frozen, core.drift.flags = True, flag | FLAG_ADAPTATION_FROZEN
         core.outbox.clear()
     # WHEN one axis is the gradient's (and the model does not evaluate meanwhile, which would hold
     # yaw again): the freeze stays, it still protects that axis
@@ -73,6 +73,11 @@ def test_a_freeze_is_released_once_the_rate_model_holds_every_axis():
     trip()
     f.run(0.5)
     assert core.drift.frozen and core.excitation.suspended and core.mrac.held == (True, True, False)
+    # a bursting trip is not released (it would trip again at once: a release and a trip a period)
+    core.mrac.set_held((True, True, True))
+    trip(FLAG_BURSTING)
+    f.run(0.5)
+    assert core.drift.frozen and not any("every axis set by the rate model" in text for _, text in core.outbox)
     # WHEN every axis is the model's: the freeze has nothing left to stop, it is released and said
     learner.next_rates_evaluation = due
     core.mrac.set_held((True, True, True))
