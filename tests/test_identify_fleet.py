@@ -77,19 +77,16 @@ def test_a_drawn_vehicle_is_identified_from_a_250_hz_ulog_and_a_50_hz_dataflash_
     assert ulg["motor_tau_source"] == ("ESC speeds" if row["truth"]["esc"] else "rates (motor lag plus loop delays)")
 
 
-def test_the_per_motor_gains_file_describes_the_same_motors(tmp_path):
+def test_the_drawn_file_lists_the_gains_its_spread_gives(tmp_path):
+    # arc-identify reads each motor's gain from the vehicle file ([motors] gains): the drawn file
+    # lists the same floats the spread would draw, so the simulator flies the same motors
     from harness.fleet.draw import draw_vehicle, motor_gains
     from sim.vehicle_file import load_vehicle
-    from tools.identify_fleet import with_motor_gains
     drawn = draw_vehicle(1, 9)
     d = drawn.draw
     gains = motor_gains(d["motor_gain"], d["motor_gain_spread"], d["spread_seed"], d["rotors"])
-    plain, listed = tmp_path / "plain.toml", tmp_path / "listed.toml"
+    plain = tmp_path / "plain.toml"
     plain.write_text(drawn.text)
-    listed.write_text(with_motor_gains(drawn.text, gains))
-    a, b = load_vehicle(str(plain)).motors, load_vehicle(str(listed)).motors
-    assert "gain_spread" not in listed.read_text()
-    assert b.gains == pytest.approx(a.gains, rel=1e-12) and b.gains == pytest.approx(gains, rel=1e-12)
-    assert b.time_constants == pytest.approx(a.time_constants, rel=1e-12)
-    # the drawn file lists them itself (the same floats the spread would draw)
+    a = load_vehicle(str(plain)).motors
+    assert "gain_spread" not in drawn.text
     assert "gains = [" in drawn.text and a.gains == tuple(gains)

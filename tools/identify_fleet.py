@@ -1,7 +1,6 @@
 """arc-identify on drawn fleet vehicles: fly, record in every format, identify, compare with the truth.
 
     python -m tools.identify_fleet --seed 1 --count 10 [--first 0] [--duration S] [--keep DIR] [--json FILE]
-                                   [--per-motor-gains]
     python -m tools.identify_fleet --shipped hummingbird,hexa [--json FILE]
 
 Each vehicle ``index`` of the fleet of ``seed`` (harness/fleet/draw.py) is written as a vehicle file,
@@ -213,39 +212,16 @@ def identify_file(path: Path, vehicle_path: Path, mass: float) -> dict:
 LOGS = tuple((rate, suffix) for rate in (250.0, 50.0) for suffix in FORMATS)
 
 
-def with_motor_gains(text: str, gains) -> str:
-    """A vehicle file's text with its [motors] gain_spread replaced by the per-motor ``gains`` it
-    gives (``gains = [...]``, which replace the gain: what a thrust stand per motor would measure)."""
-    out, section = [], None
-    for line in text.splitlines():
-        stripped = line.strip()
-        if stripped.startswith("["):
-            section = stripped
-        if section == "[motors]" and stripped.split("=")[0].strip() in ("gain_spread", "gains"):
-            continue        # (drawn files list the gains already: the list is written again)
-        out.append(line)
-        if section == "[motors]" and stripped.split("=")[0].strip() == "gain":
-            out.append("gains = [" + ", ".join(repr(float(k)) for k in gains) + "]")
-    return "\n".join(out) + "\n"
-
-
-def run_vehicle(seed: int, index: int, workdir: Path, duration: float | None = None, logs=LOGS,
-                per_motor_gains: bool = False) -> dict:
+def run_vehicle(seed: int, index: int, workdir: Path, duration: float | None = None, logs=LOGS) -> dict:
     """Fly vehicle ``index`` once, write it as each (rate Hz, suffix) of ``logs``, identify, compare
-    (``per_motor_gains``: identified with the vehicle file listing each motor's drawn gain)."""
-    from harness.fleet.draw import draw_vehicle, motor_gains
+    (with the drawn vehicle file, which lists each motor's gain)."""
+    from harness.fleet.draw import draw_vehicle
     from harness.logwrite import write_log
     from harness.logwrite.flight import record_flight
 
     drawn = draw_vehicle(seed, index)
     vehicle_path = workdir / f"{drawn.draw['name']}.toml"
     vehicle_path.write_text(drawn.text)
-    ident_path = vehicle_path
-    if per_motor_gains:
-        d = drawn.draw
-        ident_path = workdir / f"{drawn.draw['name']}-gains.toml"
-        ident_path.write_text(with_motor_gains(drawn.text, motor_gains(d["motor_gain"], d["motor_gain_spread"],
-                                                                       d["spread_seed"], d["rotors"])))
     truth = truth_of(drawn)
     t0 = time.perf_counter()
     top = max(rate for rate, _suffix in logs)
@@ -258,7 +234,7 @@ def run_vehicle(seed: int, index: int, workdir: Path, duration: float | None = N
         path = workdir / f"{drawn.draw['name']}-{rate:g}hz{suffix}"
         write_log(sub, path)
         try:
-            result = identify_file(path, ident_path, truth["mass"])
+            result = identify_file(path, vehicle_path, truth["mass"])
             entry = compare(result, truth, rate)
         except Exception as exc:   # a log that cannot be identified is a failed row, said
             entry = {"rate_hz": rate, "r2": [], "checks": {"identified": False}, "passed": False,
@@ -329,8 +305,6 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the hover's 40)")
     ap.add_argument("--keep", default=None, metavar="DIR", help="keep the vehicle files and logs in DIR")
     ap.add_argument("--json", default=None, metavar="FILE", help="write the JSON (rows and summary) to FILE")
-    ap.add_argument("--per-motor-gains", action="store_true",
-                    help="identify with the vehicle file listing each motor's drawn gain ([motors] gains)")
     ap.add_argument("--shipped", default=None, metavar="NAMES",
                     help="instead of the fleet: shipped vehicles (comma-separated, e.g. hummingbird,hexa) flown, "
                          "identified from their 250 Hz ULog, and the gains designed from that model")
@@ -350,7 +324,7 @@ def main(argv=None) -> int:
                         for c in d.get("checks", {}).values()) else 1
     rows = []
     for index in range(args.first, args.first + args.count):
-        row = run_vehicle(args.seed, index, workdir, args.duration, per_motor_gains=args.per_motor_gains)
+        row = run_vehicle(args.seed, index, workdir, args.duration)
         rows.append(row)
         print("\n".join(table([row]).splitlines()[(1 if len(rows) > 1 else 0):]), flush=True)
         if args.json:
