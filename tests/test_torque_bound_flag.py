@@ -4,7 +4,7 @@ ground nor in the steady hover of a calibrated vehicle, and the box it assumes i
 import math
 
 from onboard.estimation.torque_bound import TorqueBound
-from onboard.node.telemetry import LEARNT_BAND, learnt_box, messages
+from onboard.node.telemetry import LEARNT_BAND, learnt_box, learnt_moments, messages
 from protocol.dialect import mavlink
 from tests.inproc import Flight
 
@@ -77,7 +77,7 @@ def test_during_the_manoeuvre_the_bound_takes_the_reference_of_the_axes_still_to
     assert core.supervisor.calibrating and man.setpoint(core.supervisor.calibration_time(core.t))[2] != 0.0
     bound, _ = torque_bound_check(core)
     est = [max(x, 1e-9) for x in core.mrac.estimate]
-    box = learnt_box(core.excitation.converged, est, core.torque_bound)
+    box = learnt_box(learnt_moments(core), est, core.torque_bound)
     m1 = core.drift.fast_rms
     eta1 = max(max(abs(x) for x in core.rate_des), man.amplitude[2])
 

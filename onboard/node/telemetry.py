@@ -145,20 +145,24 @@ def torque_bound_check(core) -> tuple[float, float]:
     # monitor's 50 ms RMS of ||e|| once it runs (a 3-sigma noise sample alone raised the flag in
     # steady hovers of small vehicles), the sample before that
     m1 = core.drift.fast_rms if core.drift.time > 0.0 else math.sqrt(sum(x * x for x in e))
-    # an axis the rate model holds is learnt too: its J is a least-squares fit trusted at a 3 %
-    # standard deviation, while the excitation monitor's convergence restarts its hold whenever
-    # the fit moves it (the yaw window of a restarted manoeuvre: the prior's bound, 1.5e5 N m)
-    held = core.mrac.held
-    learnt = [c or (i < 3 and held[i]) for i, c in enumerate(core.excitation.converged)]
     try:
         result = core.torque_bound.check(m1, est, eta1, eta2, core.thrust,
-                                         learnt_box(learnt, est, core.torque_bound))
+                                         learnt_box(learnt_moments(core), est, core.torque_bound))
     except (ValueError, ZeroDivisionError, OverflowError):
         return 0.0, 0.0
     return result.bound, result.available
 
 
 LEARNT_BAND = 0.1  # relative half-width of the box around a converged moment (5x the convergence band)
+
+
+def learnt_moments(core) -> list[bool]:
+    """Per parameter, whether the bound may take it as learnt: converged, or a principal moment the
+    rate model holds (its J a least-squares fit trusted at a 3 % standard deviation, while the
+    excitation monitor's convergence restarts its hold whenever the fit moves it: in the yaw window
+    of a restarted manoeuvre the bound took the prior's box, 1.5e5 N m)."""
+    held = core.mrac.held
+    return [c or (i < 3 and held[i]) for i, c in enumerate(core.excitation.converged)]
 
 
 def learnt_box(converged, estimate, bound):
