@@ -59,7 +59,9 @@ class StreamBuffers:
         kind = msg.get_type()
         if kind == "HEARTBEAT":
             with self.lock:
-                self.heartbeats.add((received_s, np.nan, msg.type, msg.system_status, msg.autopilot, 0.0))
+                # placed at the latest boot time seen, as the tlog reader does: the receive time
+                # is no clock for it when a replay runs faster than real time
+                self.heartbeats.add((received_s, self.last_boot, msg.type, msg.system_status, msg.autopilot, 0.0))
             return True
         extract = FIELDS.get(kind)
         if extract is None:
@@ -85,7 +87,8 @@ class StreamBuffers:
         return True
 
     def snapshot(self):
-        """(stream, heartbeats, pairs) as samples_from_messages takes them."""
+        """(stream, heartbeats, pairs) as samples_from_messages takes them (the heartbeats on the
+        boot clock already, pairs None)."""
         with self.lock:
             rows = {k: r.rows() for k, r in self.rings.items() if r.count}
             hb = self.heartbeats.rows()
@@ -99,5 +102,9 @@ class StreamBuffers:
                 continue
             stream[kind] = stream_columns(kind, t, v)
         pairs_arr = np.concatenate(pairs) if pairs else np.zeros((0, 2))
-        heartbeats = np.column_stack([hb[:, 0], hb[:, 2:5]]) if len(hb) else np.zeros((0, 4))
-        return stream, heartbeats, pairs_arr
+        if not len(hb):
+            return stream, np.zeros((0, 4)), pairs_arr
+        # a heartbeat before any boot time: its receive time mapped onto the boot clock
+        offset = float(np.median(pairs_arr[:, 1] - pairs_arr[:, 0])) if len(pairs_arr) else 0.0
+        boot = np.where(np.isfinite(hb[:, 1]), hb[:, 1], hb[:, 0] + offset)
+        return stream, np.column_stack([boot, hb[:, 2:5]]), None

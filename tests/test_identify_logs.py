@@ -140,6 +140,29 @@ def test_the_console_script_module_runs_as_a_process():
     assert p.returncode == 0 and json.loads(p.stdout)["airborne_s"] == 0
 
 
+def test_a_lockstep_tlogs_heartbeats_are_placed_on_the_boot_clock_in_file_order(tmp_path):
+    # a simulator in lockstep runs three times faster than the wall clock, and it took a while to
+    # start: the record timestamps say nothing of when a heartbeat was sent in vehicle time
+    from identify.logs.tlog import read_tlog
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    path = tmp_path / "lockstep.tlog"
+    with TlogWriter(path) as w:
+        w.write(mav.heartbeat_encode(2, 12, 0, 0, mavlink.MAV_STATE_STANDBY).pack(mav), 1_700_000_000_000_000)
+        for k in range(1000):                 # 20 s of ARC_RATE_LOOP at 50 Hz
+            boot_ms = k * 20
+            t_us = 1_700_000_007_000_000 + boot_ms * 1000 // 3
+            if k % 50 == 0 and k:             # 1 Hz; flying from 5 s to 15 s
+                state = mavlink.MAV_STATE_ACTIVE if 5000 <= boot_ms < 15000 else mavlink.MAV_STATE_STANDBY
+                w.write(mav.heartbeat_encode(2, 12, 0, 0, state).pack(mav), t_us)
+            w.write(mav.arc_rate_loop_encode(boot_ms, [0.0] * 3, [0.0] * 3, [0.01, 0.0, 0.0], [0.0] * 3, 2.9)
+                    .pack(mav), t_us)
+    s = read_tlog(path)
+    on = s.t_s[s.airborne]
+    # each heartbeat holds from the rate-loop sample before it (20 ms earlier) to the next heartbeat
+    assert on[0] == pytest.approx(4.98) and on[-1] == pytest.approx(14.96)
+    assert s.airborne.sum() == 500
+
+
 def test_ground_contact_at_the_segment_ends_is_trimmed():
     # 2 s on the ground spooling up (f_z = g whatever the thrust), 6 s in the air, 2 s landing
     t = np.arange(0.0, 10.0, 0.01)

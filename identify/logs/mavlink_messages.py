@@ -175,7 +175,7 @@ def samples_from_messages(stream: Stream, heartbeats: np.ndarray, pairs: np.ndar
 
     heartbeats: (K, 4) rows of (receive time, type, system_status, autopilot) of the vehicle's
     HEARTBEATs; pairs: (P, 2) rows of (receive time, boot time) to place messages without a boot
-    clock; params: the autopilot's parameters (PWM range, thrust curve, CA_ROTOR*); ``autopilot``
+    clock (None: the heartbeats' times are boot times already); params: the autopilot's parameters (PWM range, thrust curve, CA_ROTOR*); ``autopilot``
     overrides the heartbeats' firmware. Raises MissingData naming what the stream lacks."""
     params = dict(params or {})
     notes = list(notes)

@@ -6,8 +6,11 @@ system_status says when it flies (MAV_STATE_ACTIVE), ATTITUDE the tilt. An autop
 HIGHRES_IMU (or ATTITUDE_QUATERNION) for the gyro and accelerometer, ACTUATOR_CONTROL_TARGET
 (group 0) for the normalised torque command, SERVO_OUTPUT_RAW (PWM 1000-2000 us) or
 ACTUATOR_OUTPUT_STATUS for the motors, ESC_STATUS for the rotor speeds, EXTENDED_SYS_STATE for
-the land state. Times are the messages' own boot clocks; messages without one (HEARTBEAT) are
-placed by the record's timestamp mapped onto the boot clock.
+the land state. Times are the messages' own boot clocks; messages without one (HEARTBEAT,
+EXTENDED_SYS_STATE) take the latest boot time before them in the file, as they were sent
+between those messages; one before any boot time takes the first. (The record's wall-clock
+timestamp is no clock for them: a simulator in lockstep runs its boot clock faster than the
+wall clock, and the offset between the two drifts.)
 """
 
 from __future__ import annotations
@@ -42,11 +45,10 @@ def read_tlog(path: str | os.PathLike) -> LogSamples:
         raise UnreadableLog(f"{path}: not a readable tlog ({type(exc).__name__}: {exc})") from None
     rows: dict[str, list] = {}
     params: dict[str, float] = {}
-    heartbeats = []
-    pairs = []            # (record time, boot time) to place messages without a boot clock
+    heartbeats = []       # (boot time or None before the first, type, system_status, autopilot)
     bad = 0
     vehicle_sys = None
-    last_boot = None
+    first_boot = last_boot = None
     try:
         while True:
             try:
@@ -68,7 +70,7 @@ def read_tlog(path: str | os.PathLike) -> LogSamples:
                 if vehicle_sys is None:
                     vehicle_sys = msg.get_srcSystem()
                 if msg.get_srcSystem() == vehicle_sys:
-                    heartbeats.append((msg._timestamp, msg.type, msg.system_status, msg.autopilot))
+                    heartbeats.append((last_boot, msg.type, msg.system_status, msg.autopilot))
                 continue
             if vehicle_sys is not None and msg.get_srcSystem() != vehicle_sys:
                 continue
@@ -77,8 +79,8 @@ def read_tlog(path: str | os.PathLike) -> LogSamples:
                 continue
             boot = boot_s(msg)
             if boot is not None and boot > 0.0:
-                pairs.append((msg._timestamp, boot))
                 last_boot = boot
+                first_boot = boot if first_boot is None else first_boot
             elif boot is None:
                 boot = last_boot        # no clock of its own (EXTENDED_SYS_STATE): the latest boot time
             rows.setdefault(kind, []).append((boot, msg))
@@ -93,7 +95,6 @@ def read_tlog(path: str | os.PathLike) -> LogSamples:
         raise NotMultirotor(f"{path}: a {_TYPE_NAME.get(vtype, f'MAV_TYPE {vtype}').replace('_', '-')} log: "
                             "arc-identify models multirotors only")
 
-    pairs_arr = np.array(pairs, dtype=float).reshape(-1, 2)
     stream = {}
     for kind, items in rows.items():
         extract = FIELDS.get(kind)
@@ -115,5 +116,8 @@ def read_tlog(path: str | os.PathLike) -> LogSamples:
         else:
             keep = np.concatenate(([True], np.diff(t) > 0.0))
         stream[kind] = (t[keep], v[keep])
-    hb = np.array([(h[0], h[1], h[2], h[3]) for h in heartbeats], dtype=float).reshape(-1, 4)
-    return samples_from_messages(stream, hb, pairs_arr, params=params, source="tlog", notes=notes, where=str(path))
+    start = first_boot if first_boot is not None else 0.0
+    hb = np.array([(boot if boot is not None else start, kind, status, pilot)
+                   for boot, kind, status, pilot in heartbeats], dtype=float).reshape(-1, 4)
+    # the heartbeats' times are boot times already: no record times to map them by
+    return samples_from_messages(stream, hb, None, params=params, source="tlog", notes=notes, where=str(path))
