@@ -164,25 +164,51 @@ def test_mass_without_esc_is_reported_not_identifiable_and_kept_out_of_its_targe
     assert not fleet_summary(vehicles)["targets"]["mass_within_1pct_where_identifiable"]
 
 
-def test_without_esc_the_commanded_inertia_carries_each_axis_share_of_the_motor_gains():
-    # GIVEN the Hummingbird (quad plus: roll on rotors 2 and 4, pitch on 1 and 3) with unequal gains
-    from harness.fleet.run import commanded_scale
-    text = open("sim/vehicles/hummingbird.toml").read().replace("gain = 0.9", "gain = 1.0\ngains = [0.9, 1.1, 0.95, 1.05]")
+def test_without_esc_the_commanded_inertia_is_what_the_torque_command_for_one_axis_alone_asks():
+    # GIVEN the Hummingbird with unequal gains, no ESC telemetry, and a product of inertia
+    import numpy as np
+    from harness.fleet.run import commanded_inertia
+    from onboard.airframe import load_airframe
+    from onboard.control.allocation import Allocator
+    from sim.motors import Motors
+    path = "sim/vehicles/hummingbird.toml"
+    text = open(path).read().replace("gain = 0.9", "gain = 1.0\ngains = [0.9, 1.1, 0.95, 1.05]")
+    text = text.replace("inertia = [5.6e-3, 5.6e-3, 8.9e-3]",
+                        "inertia = [5.6e-3, 5.6e-3, 8.9e-3]\nproducts = [0.0, 8e-4, 0.0]")
     config = load_vehicle_text(text, source="unequal")
-    # THEN without ESC telemetry roll sees (K2^2 + K4^2)/2, pitch (K1^2 + K3^2)/2, yaw the mean of all
-    # four (a yaw command moves every rotor); with ESC the onboard divides the gains out
-    roll, pitch, yaw = commanded_scale(config, esc=False)
-    assert roll == pytest.approx((1.1 ** 2 + 1.05 ** 2) / 2, rel=1e-9)
-    assert pitch == pytest.approx((0.9 ** 2 + 0.95 ** 2) / 2, rel=1e-9)
-    assert yaw == pytest.approx((0.9 ** 2 + 1.1 ** 2 + 0.95 ** 2 + 1.05 ** 2) / 4, rel=1e-9)
-    assert commanded_scale(config, esc=True) == [1.0, 1.0, 1.0]
-    # AND the entry compares the estimate with J / scale beside the physical J
+    tensor = np.array(config.inertia_tensor())
+    # the real chain: the onboard's allocator commands the speeds, the simulator's motors (their
+    # gains) deliver the torque; around hover that is S tau_cmd + a constant (finite differences)
+    allocator = Allocator(load_airframe(path))
+    af, mo = config.airframe, config.motors
+    motors = Motors(af.rotors, kn=af.kn, km=af.km, time_constant=mo.time_constant, gain=mo.gain,
+                    min_speed=af.min_speed, max_speed=af.max_speed, gains=mo.gains)
+    hover = config.mass * 9.80665
+
+    def delivered(tau):
+        motors.step(allocator.allocate(*tau, hover), 100.0)      # a command held long: K_i n_i
+        motors.update_loads_now()
+        return np.array([motors.L, motors.M, motors.N])
+
+    h = 1e-3
+    base = delivered((0.0, 0.0, 0.0))
+    s_fd = np.column_stack([(delivered(h * np.eye(3)[j]) - base) / h for j in range(3)])
+    assert abs(s_fd[0, 2]) > 0.05          # a yaw command makes roll torque: S is not diagonal
+    # THEN per axis, the inertia the commanded torque sees is the command's component on that axis
+    # when the body accelerates about it alone (the other loops holding their rates): S tau = J e_i
+    seen = [float(np.linalg.solve(s_fd, tensor[:, i])[i]) for i in range(3)]
+    got = commanded_inertia(config, esc=False)
+    assert got == pytest.approx(seen, rel=1e-4)
+    # and on roll it is not J_ii / S_ii (the product and the yaw command's leak)
+    assert abs(got[0] / (tensor[0, 0] / s_fd[0, 0]) - 1.0) > 0.01
+    # with ESC the onboard divides the gains out: J's diagonal
+    assert commanded_inertia(config, esc=True) == pytest.approx([5.6e-3, 5.6e-3, 8.9e-3], rel=1e-12)
+    # AND the entry compares the estimate with it beside the physical J
     draw = {"index": 0, "name": "v0", "esc": False}
-    result = {"inertia_true": [1.0, 1.0, 2.0], "inertia_estimate": [1.0 / roll, 1.0, 2.0 / yaw],
-              "inertia_error_pct": [100 * (1.0 / roll - 1), 0.0, 100 * (1.0 / yaw - 1)], "diverged": False}
+    result = {"inertia_true": [5.6e-3, 5.6e-3, 8.9e-3], "inertia_estimate": [got[0], 1.1 * got[1], got[2]],
+              "inertia_error_pct": [0.0, 0.0, 0.0], "diverged": False}
     entry = vehicle_entry(draw, result, damping_true=None, motor_tau_true=None, warnings=(),
-                          commanded_scale=[roll, pitch, yaw])
+                          commanded_inertia=got)
     assert entry["inertia_commanded_error_pct"][0] == pytest.approx(0.0, abs=1e-9)
-    assert entry["inertia_commanded_error_pct"][1] == pytest.approx(100 * (pitch - 1), rel=1e-9)
-    summary = fleet_summary([entry])
-    assert summary["within_2pct"] == 0.0 and summary["within_2pct_commanded"] == 0.0   # pitch is 10 % off
+    assert entry["inertia_commanded_error_pct"][1] == pytest.approx(10.0, rel=1e-9)
+    assert fleet_summary([entry])["within_2pct_commanded"] == 0.0     # pitch is 10 % off

@@ -71,7 +71,7 @@ def main(argv=None) -> int:
           f" (worst axis); worst inertia error {_pct(s['worst_inertia_error_pct'])}, worst mass error "
           f"{_pct(s['worst_mass_error_pct'])}, diverged {s['diverged']}, failed {s['failed']}")
     if s.get("within_2pct_commanded") is not None:
-        print(f"  against the inertia the commanded torque sees (J / the motors' gains' share, no ESC): "
+        print(f"  against the inertia the commanded torque sees (S^-1 J's diagonal without ESC, docs/fleet.md): "
               f"{frac(s['within_2pct_commanded'])} / {frac(s['within_5pct_commanded'])} within 2 / 5 %")
     print("  targets: " + ", ".join(f"{k} {'-' if v is None else 'yes' if v else 'NO'}" for k, v in s["targets"].items()))
     return 0

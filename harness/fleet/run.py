@@ -53,21 +53,27 @@ def truth_figures(config) -> tuple[list[float] | None, float]:
     return list(model.damping(speeds)), tau
 
 
-def commanded_scale(config, esc: bool) -> list[float]:
-    """Per axis, the torque the rotors deliver per unit of the torque the onboard commands: the
-    diagonal of A diag(K_i^2) A^+ (A the rotors' allocation matrix, K_i the motors' gains), 1 on
-    every axis where ESC telemetry lets the onboard divide the gains out.  Without it the rates
-    see J / scale: the gains, and so the physical J, are in no measurement."""
+def commanded_inertia(config, esc: bool) -> list[float]:
+    """Per axis, the inertia the commanded torque sees: the diagonal of M = S^-1 J, J the full
+    tensor (products included) and S = (A diag(K_i^2) A^+) restricted to the torques, the torque
+    the rotors deliver per unit of the torque the onboard commands (A the rotors' allocation
+    matrix, K_i the motors' gains).  The body obeys J w' = S tau_cmd (+ rate terms), so the rates
+    determine M w' = tau_cmd: with unequal gains S has large off-diagonal entries (a yaw command is
+    a large differential thrust, and a 5 % gain spread makes a share of it roll or pitch torque),
+    and M's diagonal is not J_ii / S_ii.  With ESC telemetry the onboard divides the gains out:
+    S = I and M = J.  Without it the gains, and so the physical J, are in no measurement."""
     import numpy as np
     from sim.airframe import allocation_matrix
 
+    tensor = np.array(config.inertia_tensor(), dtype=float)
+    if esc:
+        return [float(tensor[i, i]) for i in range(3)]
     n = len(config.airframe.rotors)
     gains = config.motors.gains or (config.motors.gain,) * n
-    if esc:
-        return [1.0, 1.0, 1.0]
     af = config.airframe
     a = allocation_matrix(af.rotors, af.kn, af.km)
-    m = a @ np.diag(np.square(np.asarray(gains, dtype=float))) @ np.linalg.pinv(a)
+    s = (a @ np.diag(np.square(np.asarray(gains, dtype=float))) @ np.linalg.pinv(a))[:3, :3]
+    m = np.linalg.solve(s, tensor)
     return [float(m[i, i]) for i in range(3)]
 
 
@@ -98,7 +104,7 @@ def fly_vehicle(seed: int, index: int, duration: float = HOVER_DURATION_S, keep_
     warnings = monitor_warnings(telemetry.monitor_t, telemetry.monitor_flags, result["sim_time_s"])
     public = {k: v for k, v in result.items() if not k.startswith("_")}
     entry = vehicle_entry(vehicle.draw, public, damping_true=damping_true, motor_tau_true=tau_true,
-                          warnings=warnings, commanded_scale=commanded_scale(config, bool(vehicle.draw.get("esc"))))
+                          warnings=warnings, commanded_inertia=commanded_inertia(config, bool(vehicle.draw.get("esc"))))
     entry["cpu_time_s"] = _children_cpu_s() - cpu_before
     return entry
 

@@ -66,13 +66,13 @@ MASS_WITHOUT_ESC = ("no ESC telemetry: the motor gain and the mass are one quant
 
 
 def vehicle_entry(draw: dict, result: dict, *, damping_true, motor_tau_true, warnings,
-                  commanded_scale=None) -> dict:
+                  commanded_inertia=None) -> dict:
     """One vehicle's object of the fleet JSON from its draw and its hover's scenario result.
 
     damping_true / motor_tau_true: the scenario result's where it has them, else the given ones.
-    commanded_scale: per axis, the torque the rotors deliver per unit of commanded torque (1 where
-    the onboard divides the motors' gains out, i.e. with ESC telemetry); the inertia the commanded
-    torque sees is J / scale (``inertia_commanded_*``, reported beside the physical one).
+    commanded_inertia: per axis, the inertia the commanded torque sees (harness.fleet.run's
+    ``commanded_inertia``: J itself where the onboard divides the motors' gains out, i.e. with ESC
+    telemetry), reported beside the physical one (``inertia_commanded_*``); None: J.
     Estimates the scenario result does not carry are None."""
     damping_true = result.get("damping_true", damping_true)
     motor_tau_true = result.get("motor_tau_true", motor_tau_true)
@@ -80,8 +80,8 @@ def vehicle_entry(draw: dict, result: dict, *, damping_true, motor_tau_true, war
     tau_est = result.get("motor_tau_estimate")
     errors = result.get("inertia_error_pct")
     truth, estimate = result.get("inertia_true"), result.get("inertia_estimate")
-    commanded = ([j / k for j, k in zip(truth[:3], commanded_scale)]
-                 if truth and commanded_scale else (list(truth[:3]) if truth else None))
+    commanded = (list(commanded_inertia) if truth and commanded_inertia
+                 else (list(truth[:3]) if truth else None))
     commanded_errors = relative_error_pct(estimate[:3] if estimate else None, commanded)
     return _json_safe({
         "index": draw["index"],
