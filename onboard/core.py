@@ -499,12 +499,13 @@ class OnboardCore(VehicleState, Commanding):
                 # otherwise starves it of the very data that would let the law out of it)
                 learner.rates.update(self.gyro, self.torque_applied,
                                      self.adapt_gate and (self.supervisor.calibrating or True in self.excitation.excited),
-                                     self._square_law_correction())
+                                     self._square_law_correction(), self.mrac.model_rate)
         else:  # (adapting implies armed)
+            # (the instrument, free of the gyro noise: the rate the law asks the vehicle to follow)
             learner.rates.update(self.gyro, self.torque_applied,
                                  (self.adapt_gate if rate_model else self.adapting)
                                  and (self.supervisor.calibrating or True in self.excitation.excited),
-                                 self._square_law_correction() if rate_model else _ZERO3)
+                                 self._square_law_correction() if rate_model else _ZERO3, self.mrac.model_rate)
         if rate_model and self.t >= learner.next_rates_evaluation:
             self._apply_rate_model(learner.evaluate_rates(self.t, self.motor_tau))
         if self.t < learner.next_evaluation:

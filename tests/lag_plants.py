@@ -86,10 +86,10 @@ class RigidAxis:
         self.x = [F[i][0] * x[0] + F[i][1] * x[1] + F[i][2] * x[2] + G[i] * tau_cmd for i in range(3)]
 
 
-def calibration_axis(seconds, dt, J, D, T, noise, bias=0.0, seed=0, amplitude=0.8, kp=None):
+def calibration_axis(seconds, dt, J, D, T, noise, bias=0.0, seed=0, amplitude=0.8, kp=None, reference=False):
     """One axis flown through the calibration manoeuvre: +-0.8 rad/s doublets (1 s period) through
     a 0.1 s first-order reference, P + feed-forward rate control on the noisy gyro. Yields
-    (measured rate, torque command) per step."""
+    (measured rate, torque command) per step, and with ``reference`` the reference rate too."""
     rng = np.random.default_rng(seed)
     plant = RigidAxis(J, D, T, dt, bias)
     kp = 5.0 * J if kp is None else kp           # rate loop bandwidth 5 rad/s
@@ -102,5 +102,8 @@ def calibration_axis(seconds, dt, J, D, T, noise, bias=0.0, seed=0, amplitude=0.
         ref += a * (target - ref)
         meas = plant.rate + noise * float(rng.normal())
         tau = J * ref_dot + D * ref + kp * (ref - meas)
-        yield [meas, 0.0, 0.0], [tau, 0.0, 0.0]
+        if reference:
+            yield [meas, 0.0, 0.0], [tau, 0.0, 0.0], [ref, 0.0, 0.0]
+        else:
+            yield [meas, 0.0, 0.0], [tau, 0.0, 0.0]
         plant.step(tau)

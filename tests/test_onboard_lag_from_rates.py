@@ -168,3 +168,41 @@ def test_the_corrected_estimator_refuses_a_sample_without_a_finite_correction():
     assert est.update((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), True, (0.0, math.nan, 0.0)) is False
     with pytest.raises(ValueError, match="correction"):
         est.update((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), True)
+
+
+def test_the_instrumented_fit_is_not_attenuated_by_the_gyro_noise_in_closed_loop():
+    # GIVEN a stiff loop (20 J per s) answering 0.03 rad/s of gyro noise on small doublets (0.2 rad/s):
+    # the noise is in the regressor s F w and, through the loop, in the command
+    T, D = 0.03, 0.002
+    ls = ActuatorLagFromRates(dt=DT)
+    iv = ActuatorLagFromRates(dt=DT, instrumented=True)
+    for w, tau, ref in calibration_axis(30.0, DT, J, D, T, 0.03, seed=1, kp=20 * J, reference=True,
+                                        amplitude=0.2):
+        ls.update(w, tau)
+        iv.update(w, tau, instrument=ref)
+    (fit_ls, rel_ls, _), (fit_iv, rel_iv, _) = ls.fit_at(T)[0], iv.fit_at(T)[0]
+    # THEN least squares reads J low (errors in variables), the reference-model instrument does not
+    assert fit_ls.inertia < 0.975 * J
+    assert fit_iv.inertia == pytest.approx(J, rel=0.003)
+    assert fit_iv.damping == pytest.approx(D, rel=0.1)
+    # and its spread is the instrumental one: no smaller than the least-squares spread
+    assert rel_ls < rel_iv < 3 * rel_ls
+
+
+def test_without_an_instrument_signal_the_instrumented_fit_is_the_least_squares_one():
+    # GIVEN an instrumented estimator whose instrument stays at zero (the law computing it is off)
+    ls = ActuatorLagFromRates(dt=DT)
+    iv = ActuatorLagFromRates(dt=DT, instrumented=True)
+    for w, tau in calibration_axis(20.0, DT, J, 0.002, 0.03, 0.01, seed=2):
+        ls.update(w, tau)
+        iv.update(w, tau, instrument=(0.0, 0.0, 0.0))
+    # THEN it falls back to least squares, to the last bit
+    assert iv.fit_at(0.03)[0][0].inertia == ls.fit_at(0.03)[0][0].inertia
+    assert iv.estimate().axes[0].lag.time_constant == ls.estimate().axes[0].lag.time_constant
+
+
+def test_the_instrumented_estimator_needs_a_finite_instrument():
+    est = ActuatorLagFromRates(dt=DT, instrumented=True)
+    with pytest.raises(ValueError, match="instrument"):
+        est.update((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    assert est.update((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), instrument=(math.nan, 0.0, 0.0)) is False

@@ -76,6 +76,22 @@ order in the swing, so a T0 a few per cent off changes it little, and the sums s
 the model's T changes (the fit at the new T needs no new data).  delta of a sample is held over
 the step after it, as the command is.
 
+Gyro noise (``instrumented=True``).  The gyro's noise n is in the regressor (s F n), so least
+squares attenuates J by about (power of s F n) / (power of s F w) (errors in variables), and in
+closed loop the command carries -K n too, which correlates the target with the same noise: a yaw
+axis, whose doublets accelerate least, read 2.0-2.6 % low on drawn vehicles with 0.016-0.020 rad/s
+of gyro noise, and within 0.12 % with the noise set to zero.  With ``instrumented`` the caller
+passes, per sample, a rate free of the gyro noise and correlated with the body's (the reference
+model's w_m, what the vehicle is asked to follow); it passes through the same F, and the fit is
+the instrumental-variable one (Soderstrom and Stoica, System Identification, ch. 8; Ljung sec. 7.6):
+z = (s F w_m, F w_m, F[g_m], 1), theta_j = (sum w z phi^T)^-1 sum w z y_j.  The noise is
+uncorrelated with z, so it drops out of both sums.  The candidates are still compared by the
+residual of their fits, V_j = sum w (y_j - phi^T theta_j)^2 = s_j - 2 theta_j^T r_j + theta_j^T R
+theta_j (the least-squares sums kept beside), and eq. 4's cross term is X_k = x_k - theta_k^T r_k+1
+- theta_k+1^T r_k + theta_k^T R theta_k+1 (both reduce to eqs. 3 and 4 for least squares).  J's
+variance is s^2 (A^-1 Q A^-T)_00, A = sum w z phi^T, Q = sum w z z^T.  Where A is singular (no
+instrument signal) the fit is least squares.
+
 Per-sample code is plain floats; ``estimate`` (a few Hz) solves a 4x4 system per axis.
 A rejected sample (non-finite rate or torque) leaves the state untouched.
 """
@@ -93,6 +109,7 @@ __all__ = ["ActuatorLagFromRates", "AxisFit", "RatesLagResult", "filter_coeffici
 
 _isfinite = math.isfinite
 _RESCALE = 1e150
+MIN_INSTRUMENT_R2 = 0.5   # squared correlation of s F w_m with s F w for the instrumented fit
 
 
 def filter_coefficients(lam: float, h: float):
@@ -106,6 +123,39 @@ def filter_coefficients(lam: float, h: float):
     # Gamma1 = (1/h) int_0^h e^(A s) B (h - s) ds = Gamma0 - (1/h) int_0^h s e^(A s) B ds
     g1 = (g0[0] - lam * lam * i2 / h, g0[1] - lam * lam * (i1 - lam * i2) / h)
     return phi, g0, g1
+
+
+def _lu(m):
+    """LU factors with partial pivoting of a small square matrix (list of rows; copied), or None
+    when it is singular."""
+    n = len(m)
+    a = [list(row) for row in m]
+    perm = list(range(n))
+    for k in range(n):
+        p = max(range(k, n), key=lambda i: abs(a[i][k]))
+        if not abs(a[p][k]) > 0.0:
+            return None
+        if p != k:
+            a[k], a[p] = a[p], a[k]
+            perm[k], perm[p] = perm[p], perm[k]
+        for i in range(k + 1, n):
+            f = a[i][k] / a[k][k]
+            a[i][k] = f
+            for j in range(k + 1, n):
+                a[i][j] -= f * a[k][j]
+    return a, perm
+
+
+def _lu_solve(lu, b) -> list[float]:
+    """x with M x = b from ``_lu(M)``."""
+    a, perm = lu
+    n = len(a)
+    y = [float(b[perm[i]]) for i in range(n)]
+    for i in range(n):
+        y[i] -= sum(a[i][j] * y[j] for j in range(i))
+    for i in reversed(range(n)):
+        y[i] = (y[i] - sum(a[i][j] * y[j] for j in range(i + 1, n))) / a[i][i]
+    return y
 
 
 @dataclass(frozen=True)
@@ -142,6 +192,7 @@ class ActuatorLagFromRates:
         gyroscopic: bool = True,
         ridge: float = 1e-9,
         corrected: bool = False,
+        instrumented: bool = False,
     ):
         if not (_isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt must be finite and > 0, got {dt!r}")
@@ -166,7 +217,11 @@ class ActuatorLagFromRates:
         self.gyroscopic = bool(gyroscopic)
         self.ridge = float(ridge)
         self.corrected = bool(corrected)
-        self._stride = 9 if self.corrected else 6   # numbers buffered per sample
+        self.instrumented = bool(instrumented)
+        # numbers buffered per sample: rates, torque, [correction], [instrument]
+        self._c_off = 6 if self.corrected else None
+        self._z_off = (9 if self.corrected else 6) if self.instrumented else None
+        self._stride = 6 + 3 * self.corrected + 3 * self.instrumented
         phi, g0, g1 = filter_coefficients(self.lam, self.dt)
         (self._p11, self._p12), (self._p21, self._p22) = phi
         self._g01, self._g02 = g0
@@ -249,6 +304,12 @@ class ActuatorLagFromRates:
         self._c_prev = [0.0, 0.0, 0.0]         # last square-law correction delta
         self._c1 = [0.0, 0.0, 0.0]             # F delta
         self._c2 = [0.0, 0.0, 0.0]
+        self._z_prev = [0.0, 0.0, 0.0]         # last instrument sample (the FOH's u0)
+        self._z1 = [0.0, 0.0, 0.0]             # F w_m
+        self._z2 = [0.0, 0.0, 0.0]             # s F w_m
+        self._A = [[0.0] * 12 for _ in range(3)]          # sum w z phi^T, rows 0-2 (row 3: R's)
+        self._Q = [[0.0] * 10 for _ in range(3)]          # upper triangle of sum w z z^T
+        self._q = [[[0.0] * g for _ in range(3)] for _ in range(3)]   # sum w z_i y_j (z_3 = 1: r's row 3)
 
     def restore(self, time_constants: Sequence[float], vehicle: float | None = None) -> None:
         """Start from saved time constants (reported until the data identifies new ones)."""
@@ -260,9 +321,10 @@ class ActuatorLagFromRates:
 
     # ------------------------------------------------------------ per sample
     def update(self, rates: Sequence[float], torque: Sequence[float], learn: bool = True,
-               correction: Sequence[float] | None = None) -> bool:
+               correction: Sequence[float] | None = None, instrument: Sequence[float] | None = None) -> bool:
         """One control step: the gyro rates now [rad/s] and the torque command sent for the next dt
-        [N m]; with ``corrected``, also the square-law correction delta [N m] (module docstring)."""
+        [N m]; with ``corrected``, also the square-law correction delta [N m]; with ``instrumented``,
+        the noise-free rate the vehicle is asked to follow [rad/s] (module docstring)."""
         p, q, r = rates[0], rates[1], rates[2]
         tx, ty, tz = torque[0], torque[1], torque[2]
         if (p - p) + (q - q) + (r - r) + (tx - tx) + (ty - ty) + (tz - tz) != 0.0:
@@ -272,6 +334,12 @@ class ActuatorLagFromRates:
                 raise ValueError("this estimator is corrected for the square law: pass the correction")
             mx, my, mz = correction[0], correction[1], correction[2]
             if (mx - mx) + (my - my) + (mz - mz) != 0.0:
+                return False
+        if self.instrumented:
+            if instrument is None:
+                raise ValueError("this estimator is instrumented: pass the instrument")
+            zx, zy, zz = instrument[0], instrument[1], instrument[2]
+            if (zx - zx) + (zy - zy) + (zz - zz) != 0.0:
                 return False
         if not self._started:                  # start at rest on the first sample: no transient
             self._started = True
@@ -284,16 +352,20 @@ class ActuatorLagFromRates:
             self._bank = [[tx] * len(self.candidates), [ty] * len(self.candidates), [tz] * len(self.candidates)]
             self._w_prev = [p, q, r]
             self._t_prev = [tx, ty, tz]
+            if self.instrumented:
+                self._z1 = [zx, zy, zz]
+                self._z_prev = [zx, zy, zz]
             return True
         a = self._pending
         if a < 3:                              # one axis's bank per sample after a block (round robin)
             self._pending = a + 1
             self._bank_step(a, self._block_learn)
         buf = self._buf
+        buf += (p, q, r, tx, ty, tz)
         if self.corrected:
-            buf += (p, q, r, tx, ty, tz, mx, my, mz)
-        else:
-            buf += (p, q, r, tx, ty, tz)
+            buf += (mx, my, mz)
+        if self.instrumented:
+            buf += (zx, zy, zz)
         self._sub += 1
         if self._sub == self.decimation:
             self._filter_block(buf)
@@ -323,14 +395,22 @@ class ActuatorLagFromRates:
             b1, b2 = u1[a], u2[a]
             u1[a] = q11 * b1 + q12 * b2 + sum(map(_mul, ht1, ts))
             u2[a] = q21 * b1 + q22 * b2 + sum(map(_mul, ht2, ts))
-            if st == 9:                        # the correction, held as the command is
-                ms = buf[6 + a::9]
+            if self._c_off is not None:        # the correction, held as the command is
+                ms = buf[self._c_off + a::st]
                 mp = self._c_prev
                 ms, mp[a] = [mp[a]] + ms[:-1], ms[-1]
                 c1, c2 = self._c1, self._c2
                 b1, b2 = c1[a], c2[a]
                 c1[a] = q11 * b1 + q12 * b2 + sum(map(_mul, ht1, ms))
                 c2[a] = q21 * b1 + q22 * b2 + sum(map(_mul, ht2, ms))
+            if self._z_off is not None:        # the instrument, a sampled rate as the gyro is
+                zp = self._z_prev
+                zs = [zp[a]] + buf[self._z_off + a::st]
+                zp[a] = zs[-1]
+                z1, z2 = self._z1, self._z2
+                b1, b2 = z1[a], z2[a]
+                z1[a] = q11 * b1 + q12 * b2 + sum(map(_mul, hw1, zs))
+                z2[a] = q21 * b1 + q22 * b2 + sum(map(_mul, hw2, zs))
 
     def _bank_step(self, a: int, learn: bool) -> None:
         """Axis a's candidate PT1 (first-order hold on F tau) and, when learning, the sums of eq. 3."""
@@ -374,6 +454,42 @@ class ActuatorLagFromRates:
                       [x + wf2 * y for x, y in zip(r2, bank)], [x + w * y for x, y in zip(r3, bank)]]
         self._s[a] = [x + w * y * y for x, y in zip(self._s[a], bank)]
         self._x[a] = [x + w * y0 * y1 for x, y0, y1 in zip(self._x[a], bank, bank[1:])]
+        if self.instrumented:
+            z1 = self._z1
+            z0 = self._z2[a]
+            zb = z1[a]
+            if self.gyroscopic:
+                zg = z1[1] * z1[2] if a == 0 else (z1[2] * z1[0] if a == 1 else z1[0] * z1[1])
+            else:
+                zg = 0.0
+            wz0, wz1, wz2 = w * z0, w * zb, w * zg
+            A = self._A[a]
+            A[0] += wz0 * f0
+            A[1] += wz0 * f1
+            A[2] += wz0 * f2
+            A[3] += wz0
+            A[4] += wz1 * f0
+            A[5] += wz1 * f1
+            A[6] += wz1 * f2
+            A[7] += wz1
+            A[8] += wz2 * f0
+            A[9] += wz2 * f1
+            A[10] += wz2 * f2
+            A[11] += wz2
+            Q = self._Q[a]
+            Q[0] += wz0 * z0
+            Q[1] += wz0 * zb
+            Q[2] += wz0 * zg
+            Q[3] += wz0
+            Q[4] += wz1 * zb
+            Q[5] += wz1 * zg
+            Q[6] += wz1
+            Q[7] += wz2 * zg
+            Q[8] += wz2
+            Q[9] += w
+            q0, q1, q2 = self._q[a][0], self._q[a][1], self._q[a][2]
+            self._q[a] = [[x + wz0 * y for x, y in zip(q0, bank)], [x + wz1 * y for x, y in zip(q1, bank)],
+                          [x + wz2 * y for x, y in zip(q2, bank)]]
 
     def _rescale(self, a: int, w: float) -> None:
         f = 1.0 / w
@@ -384,6 +500,13 @@ class ActuatorLagFromRates:
         self._r[a] = [[x * f for x in row] for row in self._r[a]]
         self._s[a] = [x * f for x in self._s[a]]
         self._x[a] = [x * f for x in self._x[a]]
+        if self.instrumented:
+            A, Q = self._A[a], self._Q[a]
+            for i in range(12):
+                A[i] *= f
+            for i in range(10):
+                Q[i] *= f
+            self._q[a] = [[x * f for x in row] for row in self._q[a]]
 
     # --------------------------------------------------------------- results
     def _cholesky(self, R):
@@ -450,6 +573,48 @@ class ActuatorLagFromRates:
         cross = [sx - sum(x * y for x, y in zip(r_by_candidate[k], thetas[k + 1]))
                  for k, sx in enumerate(self._x[a])]
         self._rinv00 = self._rinv00_of(L)
+        if self.instrumented:
+            iv = self._solve_instrumented(a, r_by_candidate)
+            if iv is not None:
+                return iv
+        return thetas, vs, cross
+
+    def _solve_instrumented(self, a: int, r_by_candidate):
+        """theta_j, V_j and the cross terms of the instrumental-variable fit (module docstring), or
+        None when the instrument does not follow the body's acceleration (then the least-squares
+        fit stands): the squared correlation of s F w_m with s F w below MIN_INSTRUMENT_R2, as
+        when the law that computes w_m is not running, or A singular."""
+        R = self._R[a]
+        Q = self._Q[a]
+        A = self._A[a]
+        if not (R[0] > 0.0 and Q[0] > 0.0 and A[0] * A[0] >= MIN_INSTRUMENT_R2 * Q[0] * R[0]):
+            return None
+        Rm = ((R[0], R[1], R[2], R[3]), (R[1], R[4], R[5], R[6]), (R[2], R[5], R[7], R[8]), (R[3], R[6], R[8], R[9]))
+        Am = [list(A[0:4]), list(A[4:8]), list(A[8:12]), [R[3], R[6], R[8], R[9]]]   # z_3 = 1: sum w phi
+        scale = max(abs(Am[i][i]) for i in range(4))
+        for i in range(4):      # the least-squares fit's ridge (a regressor the flight never moved)
+            Am[i][i] += self.ridge * scale + 1e-300
+        lu = _lu(Am)
+        if lu is None:
+            return None
+        q = self._q[a]
+        qs = list(zip(q[0], q[1], q[2], self._r[a][3]))
+        thetas, vs = [], []
+        for rj, qj, sj in zip(r_by_candidate, qs, self._s[a]):
+            th = _lu_solve(lu, qj)
+            rth = [sum(m * t for m, t in zip(row, th)) for row in Rm]
+            thetas.append(th)
+            vs.append(sj - 2.0 * sum(x * y for x, y in zip(rj, th)) + sum(x * y for x, y in zip(th, rth)))
+        cross = []
+        for k, sx in enumerate(self._x[a]):
+            t0, t1 = thetas[k], thetas[k + 1]
+            rt1 = [sum(m * t for m, t in zip(row, t1)) for row in Rm]
+            cross.append(sx - sum(x * y for x, y in zip(t0, r_by_candidate[k + 1]))
+                         - sum(x * y for x, y in zip(t1, r_by_candidate[k])) + sum(x * y for x, y in zip(t0, rt1)))
+        # J's variance factor (A^-1 Q A^-T)_00 = g^T Q g, A^T g = e_0
+        g = _lu_solve(_lu([[Am[j][i] for j in range(4)] for i in range(4)]), (1.0, 0.0, 0.0, 0.0))
+        Qm = ((Q[0], Q[1], Q[2], Q[3]), (Q[1], Q[4], Q[5], Q[6]), (Q[2], Q[5], Q[7], Q[8]), (Q[3], Q[6], Q[8], Q[9]))
+        self._rinv00 = sum(g[i] * Qm[i][j] * g[j] for i in range(4) for j in range(4))
         return thetas, vs, cross
 
     def _refine(self, vs, cross):

@@ -52,7 +52,8 @@ class MotorTauLearner:
     def __init__(self, n_motors: int, max_speed: float, dt: float = 0.001, prior: float = MOTOR_TAU_PRIOR):
         self.prior = self.default_prior = float(prior)
         self.esc = MotorLagEstimator(n_motors, max_speed, prior=self.prior)
-        self.rates = ActuatorLagFromRates(dt=dt, decimation=RATES_DECIMATION, prior=self.prior, corrected=True)
+        self.rates = ActuatorLagFromRates(dt=dt, decimation=RATES_DECIMATION, prior=self.prior, corrected=True,
+                                          instrumented=True)
         self._cmds = []              # rotor commands since the last ESC sample (one list per step)
         self._block_t = None         # s, time of the last ESC sample
         self.esc_samples = 0         # ESC samples learnt from
