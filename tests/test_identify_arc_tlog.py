@@ -21,7 +21,7 @@ def test_arc_hover_tlog_gives_the_hummingbird_inertia_and_says_the_lag_needs_a_f
     from test_report import record_tlog     # the onboard's --tlog of a real two-process flight
 
     tlog = str(tmp_path / "hover.tlog")
-    work = record_tlog("hover", tlog, duration=25.0)
+    work = record_tlog("hover", tlog, duration=25.0, work=tmp_path / "run")
     code = main([tlog, "--airframe", str(ROOT / "sim" / "vehicles" / "hummingbird.toml"), "--mass", str(MASS),
                  "--json"])
     out = capsys.readouterr()

@@ -15,7 +15,6 @@ import re
 import signal
 import socket
 import subprocess
-import tempfile
 
 import pytest
 
@@ -350,16 +349,18 @@ def test_table_regenerated_from_a_real_case1_run_agrees_with_its_json(tmp_path):
         assert_png(p)
 
 
-def record_tlog(scenario_name: str, tlog: str, duration: float) -> str:
+def record_tlog(scenario_name: str, tlog: str, duration: float, work) -> str:
     """Run the simulator and the onboard (with --tlog) as run_scenario does; nobody reads the GCS link.
-    Return the directory of their logs (sim.log, onboard.log, truth.jsonl)."""
+    Their logs (sim.log, onboard.log, truth.jsonl) go to the directory ``work`` (made if missing),
+    which is returned."""
     from sim.cli import resolve_vehicle
     from harness.scenarios.run import free_port, onboard_command, sim_command
 
     base = SCENARIOS[scenario_name]
     scenario = Scenario(**{**base.__dict__, "duration": duration})
     vehicle = resolve_vehicle(scenario.vehicle)
-    work = tempfile.mkdtemp(prefix="arc-report-tlog-")
+    work = str(work)
+    os.makedirs(work, exist_ok=True)
     port = free_port()
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sink:
         sink.bind(("127.0.0.1", 0))
@@ -382,7 +383,7 @@ def record_tlog(scenario_name: str, tlog: str, duration: float) -> str:
 @pytest.mark.slow
 def test_a_tlog_recorded_from_a_real_flight_gives_the_estimate_and_rate_plots(tmp_path):
     tlog = str(tmp_path / "hover.tlog")
-    record_tlog("hover", tlog, duration=25.0)
+    record_tlog("hover", tlog, duration=25.0, work=tmp_path / "run")
     tel = read_tlog(tlog)
     assert tel.inertia and tel.rate_rows and tel.mass and not tel.notes
     out = tmp_path / "out"

@@ -85,12 +85,15 @@ passes, per sample, a rate free of the gyro noise and correlated with the body's
 model's w_m, what the vehicle is asked to follow); it passes through the same F, and the fit is
 the instrumental-variable one (Soderstrom and Stoica, System Identification, ch. 8; Ljung sec. 7.6):
 z = (s F w_m, F w_m, F[g_m], 1), theta_j = (sum w z phi^T)^-1 sum w z y_j.  The noise is
-uncorrelated with z, so it drops out of both sums.  The candidates are still compared by the
-residual of their fits, V_j = sum w (y_j - phi^T theta_j)^2 = s_j - 2 theta_j^T r_j + theta_j^T R
-theta_j (the least-squares sums kept beside), and eq. 4's cross term is X_k = x_k - theta_k^T r_k+1
-- theta_k+1^T r_k + theta_k^T R theta_k+1 (both reduce to eqs. 3 and 4 for least squares).  J's
-variance is s^2 (A^-1 Q A^-T)_00, A = sum w z phi^T, Q = sum w z z^T.  Where A is singular (no
-instrument signal) the fit is least squares.
+uncorrelated with z, so it drops out of both sums.  T is still chosen on the least-squares curve
+of eqs. 3 and 4 (the least-squares sums are kept beside): the residual of an instrumental fit is
+not its criterion, and choosing T by it moved the learnt T of drawn vehicles without ESC telemetry
+by 10-70 % (seed 2's vehicle 3, 18 ms motors: 22 -> 25 ms, pitch -0.7 -> -7.3 %).  The parameters
+at a T are the instrumental ones; their spread uses their own residual, V_j = sum w (y_j - phi^T
+theta_j)^2 = s_j - 2 theta_j^T r_j + theta_j^T R theta_j, with eq. 4's cross term X_k = x_k -
+theta_k^T r_k+1 - theta_k+1^T r_k + theta_k^T R theta_k+1, and J's variance s^2 (A^-1 Q A^-T)_00,
+A = sum w z phi^T, Q = sum w z z^T.  Where the instrument does not follow the body (below) the fit
+is least squares.
 
 Per-sample code is plain floats; ``estimate`` (a few Hz) solves a 4x4 system per axis.
 A rejected sample (non-finite rate or torque) leaves the state untouched.
@@ -573,10 +576,12 @@ class ActuatorLagFromRates:
         cross = [sx - sum(x * y for x, y in zip(r_by_candidate[k], thetas[k + 1]))
                  for k, sx in enumerate(self._x[a])]
         self._rinv00 = self._rinv00_of(L)
+        self._fit_residual = (vs, cross)
         if self.instrumented:
             iv = self._solve_instrumented(a, r_by_candidate)
-            if iv is not None:
-                return iv
+            if iv is not None:       # T is still chosen on the least-squares curve (module docstring)
+                self._fit_residual = (iv[1], iv[2])
+                return iv[0], vs, cross
         return thetas, vs, cross
 
     def _solve_instrumented(self, a: int, r_by_candidate):
@@ -673,7 +678,8 @@ class ActuatorLagFromRates:
             if sol is None:
                 out.append(None)
                 continue
-            thetas, vs, cross = sol
+            thetas = sol[0]
+            vs, cross = self._fit_residual        # the residual of the fit the thetas are
             th = [(1.0 - f) * x0 + f * x1 for x0, x1 in zip(thetas[k], thetas[k + 1])]
             v = (1.0 - f) ** 2 * vs[k] + f * f * vs[k + 1] + 2.0 * f * (1.0 - f) * cross[k]
             n_eff = max(1.0, seconds * self.lam / 4.0)
