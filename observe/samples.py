@@ -14,7 +14,7 @@ import threading
 
 import numpy as np
 
-from identify.logs.mavlink_messages import FIELDS, WIDTH, boot_s, stream_columns
+from identify.logs.mavlink_messages import FIELDS, WIDTH, boot_s, heartbeat_boot_times, stream_columns
 from observe.reboot import BootClock
 
 __all__ = ["Ring", "StreamBuffers"]
@@ -87,24 +87,19 @@ class StreamBuffers:
         return True
 
     def snapshot(self):
-        """(stream, heartbeats, pairs) as samples_from_messages takes them (the heartbeats on the
-        boot clock already, pairs None)."""
+        """(stream, heartbeats) as samples_from_messages takes them."""
         with self.lock:
             rows = {k: r.rows() for k, r in self.rings.items() if r.count}
             hb = self.heartbeats.rows()
-        stream, pairs = {}, []
+        stream, first_boot = {}, None
         for kind, r in rows.items():
             t, v = r[:, 1], r[:, 2:]
             ok = np.isfinite(t)
-            pairs.append(r[ok, :2])
             t, v = t[ok], v[ok]
             if not len(t):
                 continue
             stream[kind] = stream_columns(kind, t, v)
-        pairs_arr = np.concatenate(pairs) if pairs else np.zeros((0, 2))
+            first_boot = float(t.min()) if first_boot is None else min(first_boot, float(t.min()))
         if not len(hb):
-            return stream, np.zeros((0, 4)), pairs_arr
-        # a heartbeat before any boot time: its receive time mapped onto the boot clock
-        offset = float(np.median(pairs_arr[:, 1] - pairs_arr[:, 0])) if len(pairs_arr) else 0.0
-        boot = np.where(np.isfinite(hb[:, 1]), hb[:, 1], hb[:, 0] + offset)
-        return stream, np.column_stack([boot, hb[:, 2:5]]), None
+            return stream, np.zeros((0, 4))
+        return stream, np.column_stack([heartbeat_boot_times(hb[:, 1].tolist(), first_boot), hb[:, 2:5]])

@@ -70,10 +70,10 @@ def identify_and_suggest(snapshot, params: dict, autopilot: str, airframe=None, 
     """The identification of a stream snapshot (StreamBuffers.snapshot), the suggestion and the
     per-axis report rows."""
     rotors = rotor_model(airframe, motor_gain, params)
-    stream, heartbeats, pairs = snapshot
+    stream, heartbeats = snapshot
 
     def samples_with(model):
-        return samples_from_messages(stream, heartbeats, pairs, params=params, rotor_model=model,
+        return samples_from_messages(stream, heartbeats, params=params, rotor_model=model,
                                      n_motors=len(model.rotors) if model else None, autopilot=autopilot,
                                      source="live", where="the autopilot's stream")
 

@@ -127,9 +127,9 @@ def test_a_log_through_the_replays_frames_gives_back_its_samples(flight_log, per
     logged = read_log(flight_log)
     airframe = load_airframe("sim/vehicles/hexa.toml")
     gain = 0.9 if "gain = 0.9" in open("sim/vehicles/hexa.toml").read() else 1.0
-    _, (stream, heartbeats, pairs) = _through_the_replay(logged, persona)
+    _, (stream, heartbeats) = _through_the_replay(logged, persona)
     model = rotor_model(airframe, gain, logged.parameters)
-    live = samples_from_messages(stream, heartbeats, pairs, params=logged.parameters, rotor_model=model,
+    live = samples_from_messages(stream, heartbeats, params=logged.parameters, rotor_model=model,
                                  n_motors=6, autopilot=persona)
     assert len(live.t_s) == len(logged.t_s)
     assert np.allclose(live.t_s - live.t_s[0], logged.t_s - logged.t_s[0], atol=1e-6)
@@ -146,9 +146,9 @@ def test_a_log_through_the_replays_frames_gives_back_its_samples(flight_log, per
 @pytest.mark.parametrize("persona, kind", [("px4", "ESC_STATUS"), ("ardupilot", "ESC_TELEMETRY_1_TO_4")])
 def test_rotor_speeds_reach_the_mapping_for_every_rotor(flight_log, persona, kind):
     logged = read_log(flight_log)
-    _, (stream, heartbeats, pairs) = _through_the_replay(logged, persona)
+    _, (stream, heartbeats) = _through_the_replay(logged, persona)
     assert kind in stream and ("ESC_TELEMETRY_5_TO_8" in stream) == (persona == "ardupilot")
-    live = samples_from_messages(stream, heartbeats, pairs, params=logged.parameters, n_motors=6, autopilot=persona)
+    live = samples_from_messages(stream, heartbeats, params=logged.parameters, n_motors=6, autopilot=persona)
     assert live.esc_rad_s.shape == (len(logged.t_s), 6)            # rotors 5 and 6 too
     sent = np.isfinite(live.esc_rad_s).all(axis=1)
     # at most one per interval asked (50 Hz), each the log's sample of that instant, to the rpm

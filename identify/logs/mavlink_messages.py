@@ -167,19 +167,27 @@ def _rotor_speeds(stream: Stream, t: np.ndarray, n_motors: int | None) -> np.nda
     return esc
 
 
-def samples_from_messages(stream: Stream, heartbeats: np.ndarray, pairs: np.ndarray | None, *,
+def heartbeat_boot_times(latest_boot: Sequence[float | None], first_boot: float | None) -> np.ndarray:
+    """Boot times of HEARTBEATs (which carry no clock): each the latest boot time seen before it in
+    the stream (``latest_boot``, None or NaN before any), one before any the first boot time seen
+    (0 without one). A record's or a receive's wall-clock time is no clock for them: a simulator in
+    lockstep, or a replay faster than real time, runs its boot clock faster than the wall clock."""
+    start = first_boot if first_boot is not None and math.isfinite(first_boot) else 0.0
+    return np.array([b if b is not None and math.isfinite(b) else start for b in latest_boot], dtype=float)
+
+
+def samples_from_messages(stream: Stream, heartbeats: np.ndarray, *,
                           params: dict | None = None, rotor_model: RotorModel | None = None,
                           n_motors: int | None = None, autopilot: str | None = None, source: str = "tlog",
                           notes: Sequence[str] = (), where: str = "stream") -> LogSamples:
     """LogSamples from a MAVLink stream's columns.
 
-    heartbeats: (K, 4) rows of (receive time, type, system_status, autopilot) of the vehicle's
-    HEARTBEATs; pairs: (P, 2) rows of (receive time, boot time) to place messages without a boot
-    clock (None: the heartbeats' times are boot times already); params: the autopilot's parameters (PWM range, thrust curve, CA_ROTOR*); ``autopilot``
-    overrides the heartbeats' firmware. Raises MissingData naming what the stream lacks."""
+    heartbeats: (K, 4) rows of (boot time, type, system_status, autopilot) of the vehicle's
+    HEARTBEATs, each placed at the latest boot time before it (``heartbeat_boot_times``); params:
+    the autopilot's parameters (PWM range, thrust curve, CA_ROTOR*); ``autopilot`` overrides the
+    heartbeats' firmware. Raises MissingData naming what the stream lacks."""
     params = dict(params or {})
     notes = list(notes)
-    offset = float(np.median(pairs[:, 1] - pairs[:, 0])) if pairs is not None and len(pairs) else 0.0
 
     def series(kind):
         got = stream.get(kind)
@@ -286,7 +294,7 @@ def samples_from_messages(stream: Stream, heartbeats: np.ndarray, pairs: np.ndar
         airborne = np.nan_to_num(hold(tx - _CLOCK_SLACK_S, ext[:, 0], t), nan=_LANDED_ON_GROUND) > _LANDED_ON_GROUND
         airborne_source = "land_detector"
     elif len(heartbeats):
-        hb_t = heartbeats[:, 0] + offset
+        hb_t = heartbeats[:, 0]
         order = np.argsort(hb_t, kind="stable")
         active = hold(hb_t[order], (heartbeats[order, 2] == _MAV_STATE_ACTIVE).astype(float), t)
         airborne = np.nan_to_num(active, nan=0.0) > 0.5

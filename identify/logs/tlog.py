@@ -20,7 +20,7 @@ import os
 import numpy as np
 
 from identify.logs.common import NotMultirotor, UnreadableLog
-from identify.logs.mavlink_messages import FIELDS, WIDTH, boot_s, samples_from_messages
+from identify.logs.mavlink_messages import FIELDS, WIDTH, boot_s, heartbeat_boot_times, samples_from_messages
 
 __all__ = ["read_tlog"]
 
@@ -116,8 +116,6 @@ def read_tlog(path: str | os.PathLike) -> LogSamples:
         else:
             keep = np.concatenate(([True], np.diff(t) > 0.0))
         stream[kind] = (t[keep], v[keep])
-    start = first_boot if first_boot is not None else 0.0
-    hb = np.array([(boot if boot is not None else start, kind, status, pilot)
-                   for boot, kind, status, pilot in heartbeats], dtype=float).reshape(-1, 4)
-    # the heartbeats' times are boot times already: no record times to map them by
-    return samples_from_messages(stream, hb, None, params=params, source="tlog", notes=notes, where=str(path))
+    hb = np.array([h[1:] for h in heartbeats], dtype=float).reshape(-1, 3)
+    hb = np.column_stack([heartbeat_boot_times([h[0] for h in heartbeats], first_boot), hb])
+    return samples_from_messages(stream, hb, params=params, source="tlog", notes=notes, where=str(path))
