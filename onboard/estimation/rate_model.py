@@ -1,12 +1,13 @@
-"""The axes a least-squares fit of the rate response may hand to the rate law (ARC_EST = 1).
+"""The axes a fit of the rate response may hand to the rate law (ARC_EST = 1).
 
 The law's own gradient (eq. 5.20) learns the inertia from the tracking error; the damping and bias
 columns it learns the same way, slowly (their regressors are small and, in a hover, nearly
 constant), and what they have not learnt yet the gradient books as inertia: a centre of mass 2 mm
 off, or motors 5 % apart without ESC telemetry to measure them, left the inertia 15 to 30 % off
 on drawn vehicles (docs/adaptation.md sec. 8).  ``ActuatorLagFromRates`` fits the same model,
-J w' + c g + D w + b = tau_cmd / (1 + T s) per axis, by least squares on filtered signals: every
-parameter at once, over the whole manoeuvre.  It is read with T fixed at the law's motor time
+J w' + c g + D w + b = tau_cmd / (1 + T s) per axis, on filtered signals (least squares with the
+reference model's rate as the instrument against the gyro's noise): every parameter at once,
+over the whole manoeuvre.  It is read with T fixed at the law's motor time
 constant (``fit_at``: the actuator model the law's pseudo-hedge uses; the fit's own best T can
 sit at a spurious second minimum of the prediction-error curve at the grid's edge).  Where the
 fit is trusted the law takes J, D and b from it and stops its own gradient on that axis

@@ -158,7 +158,7 @@ LEARNT_BAND = 0.1  # relative half-width of the box around a converged moment (5
 
 def learnt_moments(core) -> list[bool]:
     """Per parameter, whether the bound may take it as learnt: converged, or a principal moment the
-    rate model holds (its J a least-squares fit trusted at a 3 % standard deviation, while the
+    rate model holds (its J a fit of the rates trusted at a 3 % standard deviation, while the
     excitation monitor's convergence restarts its hold whenever the fit moves it: in the yaw window
     of a restarted manoeuvre the bound took the prior's box, 1.5e5 N m)."""
     held = core.mrac.held
